@@ -1,0 +1,115 @@
+"""The arm's MJCF model: where it lives, and how a batch of independent arms is compiled from it.
+
+A batch is one MuJoCo model holding N copies of the arm as separate kinematic trees. The trees
+share no joint, contact or constraint, so each arm's motion depends on its own inputs only and
+one `mj_step` advances every scenario of the batch at once.
+"""
+
+from __future__ import annotations
+
+import importlib.resources
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+ARM_MODEL_FILE = "two_link_arm.xml"
+JOINTS = ("shoulder", "elbow")
+TORQUE_SENSORS = ("shoulder_torque", "elbow_torque")
+
+
+def arm_model_path() -> Path:
+    """Path of the packaged arm MJCF (installed wheel or source tree)."""
+    try:
+        path = Path(str(importlib.resources.files("afc_mujoco.models") / ARM_MODEL_FILE))
+    except ModuleNotFoundError:
+        path = Path(__file__).resolve().parent.parent / "models" / ARM_MODEL_FILE
+    if not path.is_file():
+        path = Path(__file__).resolve().parent.parent / "models" / ARM_MODEL_FILE
+    return path
+
+
+def load_arm_model() -> mujoco.MjModel:
+    """The single arm as written in the MJCF file."""
+    return mujoco.MjModel.from_xml_path(str(arm_model_path()))
+
+
+@dataclass(frozen=True, kw_only=True)
+class ArmVariant:
+    """Physical parameters that may differ between the arms of one batch.
+
+    payload_mass_kg: mass of the point payload at the end point [kg]; None keeps the MJCF value.
+    spring_stiffness_n_per_m: stiffness of the zero-rest-length end-point spring [N/m] (0: none).
+    spring_anchor_m: world (x, y) of the spring's fixed end [m].
+    """
+
+    payload_mass_kg: float | None = None
+    spring_stiffness_n_per_m: float = 0.0
+    spring_anchor_m: tuple[float, float] = (0.25, 0.1)
+
+
+@dataclass(frozen=True)
+class BatchModel:
+    """A compiled batch of N arms with the index arrays that address arm i's pieces.
+
+    Each arm has two hinge dofs, stored contiguously, so `qpos.reshape(N, 2)` is arm-major.
+    """
+
+    model: mujoco.MjModel
+    n_arms: int
+    payload_body: np.ndarray  # (N,) body id of each arm's payload (its centre of mass is the end point)
+    tip_site: np.ndarray  # (N,) site id of each arm's end point
+    torque_sensor_adr: np.ndarray  # (N, 2) sensordata addresses of the joint-torque sensors
+    motor_gear: np.ndarray  # (N, 2) Kt of each motor [N m/A]
+
+    def reshape(self, flat: np.ndarray) -> np.ndarray:
+        """View a (2N,) dof-ordered array as (N, 2)."""
+        return flat.reshape(self.n_arms, 2)
+
+
+def build_batch(
+    variants: list[ArmVariant], *, timestep_s: float, integrator: mujoco.mjtIntegrator
+) -> BatchModel:
+    """Compile one MuJoCo model holding one arm per variant, prefixed `arm{i}/`."""
+    if not variants:
+        raise ValueError("a batch needs at least one arm")
+    path = str(arm_model_path())
+    batch = mujoco.MjSpec.from_file(path)
+    # Keep the file's <option> and <default>, drop its single arm: arms are attached below.
+    for body in list(batch.worldbody.bodies):
+        batch.delete(body)
+    for site in list(batch.worldbody.sites):
+        batch.delete(site)
+    for element in [*batch.tendons, *batch.actuators, *batch.sensors, *batch.keys]:
+        batch.delete(element)
+    batch.option.timestep = timestep_s
+    batch.option.integrator = integrator
+    for i, variant in enumerate(variants):
+        arm = mujoco.MjSpec.from_file(path)
+        if variant.payload_mass_kg is not None:
+            arm.body("payload").mass = variant.payload_mass_kg
+        arm.tendon("spring").stiffness[0] = variant.spring_stiffness_n_per_m
+        anchor = arm.site("spring_anchor")
+        anchor.pos = [variant.spring_anchor_m[0], variant.spring_anchor_m[1], 0.0]
+        for key in list(arm.keys):
+            arm.delete(key)
+        batch.attach(arm, prefix=f"arm{i}/", frame=batch.worldbody.add_frame())
+    model = batch.compile()
+    n = len(variants)
+    names = [[f"arm{i}/{joint}" for joint in JOINTS] for i in range(n)]
+    dof = np.array([[model.joint(j).dofadr[0] for j in row] for row in names])
+    if not np.array_equal(dof.ravel(), np.arange(2 * n)):
+        raise RuntimeError("arm dofs are not contiguous in arm order")
+    return BatchModel(
+        model=model,
+        n_arms=n,
+        payload_body=np.array([model.body(f"arm{i}/payload").id for i in range(n)]),
+        tip_site=np.array([model.site(f"arm{i}/tip").id for i in range(n)]),
+        torque_sensor_adr=np.array(
+            [[model.sensor(f"arm{i}/{s}").adr[0] for s in TORQUE_SENSORS] for i in range(n)]
+        ),
+        motor_gear=np.array(
+            [[model.actuator(f"arm{i}/{j}").gear[0] for j in JOINTS] for i in range(n)]
+        ),
+    )
