@@ -58,6 +58,9 @@ class AFCGains:
 
     kp [s^-2], kd [s^-1]: outer loop making θ̈ref = Kp e + Kd ė (+ θ̈d when feedforward).
     c [-]: inertia estimate IN = c·diag(H). kc [-]: AFC constant (1 = full AFC).
+    inertia_model: whose H the estimate uses: "plant", the simulated arm itself (the paper's
+    assumption), or "nominal", the arm as the MJCF file describes it, so that a payload the
+    controller was not told about (Scenario.payload_mass_kg) goes into the disturbance.
     """
 
     kp: float = 750.0
@@ -65,6 +68,10 @@ class AFCGains:
     c: float = 0.8
     kc: float = 1.0
     feedforward: bool = False
+    inertia_model: str = "plant"
+
+
+INERTIA_MODELS = ("plant", "nominal")
 
 
 class PDController:

@@ -12,7 +12,7 @@ from typing import Any
 
 import mujoco
 
-from afc_mujoco.controllers import AFCGains, PDGains
+from afc_mujoco.controllers import INERTIA_MODELS, AFCGains, PDGains
 from afc_mujoco.disturbances import Disturbance
 from afc_mujoco.path import CirclePath
 
@@ -69,6 +69,10 @@ class Scenario:
         if isinstance(gains, AFCGains):
             _require_positive("c", gains.c)
             _require_positive("kc", gains.kc)
+            if gains.inertia_model not in INERTIA_MODELS:
+                raise ScenarioError(
+                    f"unknown inertia model '{gains.inertia_model}' (choose from {', '.join(INERTIA_MODELS)})"
+                )
         if self.payload_mass_kg is not None:
             _require_finite_at_least_zero("payload mass", self.payload_mass_kg)
         for dist in self.disturbances:
@@ -84,6 +88,12 @@ class Scenario:
     def controller_name(self) -> str:
         """'afc' or 'pd'."""
         return "afc" if isinstance(self.controller, AFCGains) else "pd"
+
+    @property
+    def controller_group(self) -> tuple[str, str]:
+        """Scenarios of one group share one controller object in a batch."""
+        gains = self.controller
+        return (self.controller_name, gains.inertia_model if isinstance(gains, AFCGains) else "")
 
     @property
     def disturbance_name(self) -> str:

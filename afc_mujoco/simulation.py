@@ -82,8 +82,8 @@ class BatchRun:
         settings, path = scenarios[0].simulation, scenarios[0].path
         if any(s.simulation != settings or s.path != path for s in scenarios):
             raise ValueError("a batch needs one simulation setting and one path")
-        # Arms of one controller kind are contiguous, so each controller works on a slice.
-        self.order = sorted(range(len(scenarios)), key=lambda i: scenarios[i].controller_name)
+        # Arms of one controller group are contiguous, so each controller works on a slice.
+        self.order = sorted(range(len(scenarios)), key=lambda i: scenarios[i].controller_group)
         self.scenarios = [scenarios[i] for i in self.order]
         self.keep_traces = keep_traces
         self.settings = settings
@@ -104,17 +104,27 @@ class BatchRun:
         kt = self.batch.motor_gear
         groups: list[tuple[slice, AFCController | PDController]] = []
         start = 0
-        for name, members in groupby(self.scenarios, key=lambda s: s.controller_name):
+        for (name, inertia_model), members in groupby(self.scenarios, key=lambda s: s.controller_group):
             gains = [s.controller for s in members]
             arms = slice(start, start + len(gains))
             if name == "afc":
-                inertia = MujocoInertiaDiagonal(self.batch)
+                inertia = MujocoInertiaDiagonal(self._inertia_batch(inertia_model))
                 afc_gains = [g for g in gains if isinstance(g, AFCGains)]
                 groups.append((arms, AFCController(afc_gains, kt[arms], inertia)))
             else:
                 groups.append((arms, PDController(gains, kt[arms])))  # type: ignore[arg-type]
             start += len(gains)
         return groups
+
+    def _inertia_batch(self, inertia_model: str) -> BatchModel:
+        """The arms whose H the controller believes in: the plant, or the MJCF's nominal arm."""
+        if inertia_model == "plant":
+            return self.batch
+        return build_batch(
+            [ArmVariant() for _ in self.scenarios],
+            timestep_s=self.settings.timestep_s,
+            integrator=INTEGRATORS[self.settings.integrator],
+        )
 
     def run(self, progress: ProgressCallback | None = None) -> list[ScenarioResult]:
         """Step the batch to the end; results in the order the scenarios were given."""
@@ -211,7 +221,7 @@ class BatchRun:
             sorted_results.append(ScenarioResult(
                 scenario=scenario,
                 stable=bool(stable),
-                diverged_at_s=None if stable else float(diverged_step[arm] * h),
+                diverged_at_s=None if stable else round(float(diverged_step[arm] * h), 9),
                 metrics=errors.metrics(arm) if stable else None,
                 traces=traces,
             ))

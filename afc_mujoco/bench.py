@@ -1,0 +1,98 @@
+"""The paper's experiment: {AFC, PD} x {none, torque, spring, harmonic}, run as one batch."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from afc_mujoco.controllers import AFCGains, PDGains
+from afc_mujoco.disturbances import ConstantTorque, Disturbance, HarmonicForce, Spring
+from afc_mujoco.paper import DISTURBANCE_CASES, TABLE_1_MEAN_ERROR_M, Claim, check_claims
+from afc_mujoco.results import case_record, versions, write_json
+from afc_mujoco.scenario import Scenario, SimulationSettings
+from afc_mujoco.simulation import ScenarioResult, simulate
+
+PAPER_DISTURBANCES: dict[str, tuple[Disturbance, ...]] = {
+    "none": (),
+    "torque": (ConstantTorque(),),
+    "spring": (Spring(),),
+    "harmonic": (HarmonicForce(),),
+}
+
+
+def bench_scenarios(afc: AFCGains, pd: PDGains, simulation: SimulationSettings) -> list[Scenario]:
+    """The eight cases of Table 1 with the given controllers and settings."""
+    return [
+        Scenario(controller=gains, disturbances=PAPER_DISTURBANCES[case], simulation=simulation)
+        for gains in (afc, pd)
+        for case in DISTURBANCE_CASES
+    ]
+
+
+@dataclass(frozen=True)
+class RunReport:
+    """Results of a set of scenarios and the wall time they took [s]."""
+
+    results: list[ScenarioResult]
+    wall_time_s: float
+
+    @property
+    def arm_steps(self) -> int:
+        """Simulated arm-steps (scenarios x steps)."""
+        return sum(r.scenario.simulation.n_steps for r in self.results)
+
+    def mean_errors(self) -> dict[tuple[str, str], float | None]:
+        """Mean track error [m] by (controller, disturbance); None where unstable."""
+        return {
+            (r.scenario.controller_name, r.scenario.disturbance_name):
+                r.metrics.mean_error_m if r.metrics else None
+            for r in self.results
+        }
+
+    def claims(self) -> list[Claim]:
+        """The paper's claims judged on this run."""
+        return check_claims(self.mean_errors())
+
+
+def run_scenarios(scenarios: list[Scenario], *, keep_traces: bool = False) -> RunReport:
+    """Simulate and time a list of scenarios."""
+    start = time.perf_counter()
+    results = simulate(scenarios, keep_traces=keep_traces)
+    return RunReport(results=results, wall_time_s=time.perf_counter() - start)
+
+
+def write_results(report: RunReport, out: Path, *, claims: bool) -> None:
+    """results.json (deterministic) and timings.json (wall time) into out."""
+    payload: dict[str, Any] = {"versions": versions(), "cases": [case_record(r) for r in report.results]}
+    if claims:
+        payload["paper_claims"] = [{"claim": c.text, "holds": c.holds} for c in report.claims()]
+    write_json(out / "results.json", payload)
+    write_json(out / "timings.json", {
+        "wall_time_s": report.wall_time_s,
+        "arm_steps": report.arm_steps,
+        "arm_steps_per_s": report.arm_steps / report.wall_time_s if report.wall_time_s > 0 else None,
+    })
+
+
+def table_rows(report: RunReport) -> list[dict[str, str]]:
+    """Printable rows: errors in mm, the paper's mean and our mean over the paper's."""
+    rows = []
+    for r in report.results:
+        key = (r.scenario.controller_name, r.scenario.disturbance_name)
+        paper = TABLE_1_MEAN_ERROR_M.get(key)
+        m = r.metrics
+        rows.append({
+            "controller": key[0],
+            "disturbance": key[1],
+            "mean (mm)": f"{m.mean_error_m * 1e3:.4f}" if m else "-",
+            "paper (mm)": f"{paper * 1e3:.4f}" if paper is not None else "-",
+            "ours/paper": f"{m.mean_error_m / paper:.2f}" if m and paper else "-",
+            "rms (mm)": f"{m.rms_error_m * 1e3:.4f}" if m else "-",
+            "max (mm)": f"{m.max_error_m * 1e3:.4f}" if m else "-",
+            "verdict": "stable" if m else f"UNSTABLE at {r.diverged_at_s:.3f} s",
+        })
+    return rows
+
+

@@ -1,0 +1,164 @@
+"""The `afc-mujoco` command line. It only parses options and calls the package's functions."""
+
+from __future__ import annotations
+
+import sys
+from enum import Enum
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from afc_mujoco.bench import RunReport, bench_scenarios, run_scenarios, table_rows, write_results
+from afc_mujoco.controllers import AFCGains, PDGains
+from afc_mujoco.disturbances import ConstantTorque, Disturbance, HarmonicForce, Spring
+from afc_mujoco.results import OutputError, prepare_output_dir
+from afc_mujoco.scenario import INTEGRATORS, Scenario, ScenarioError, SimulationSettings
+
+app = typer.Typer(
+    help="Active Force Control vs PD on the Mailah-Hewit-Meeran two-link arm, simulated in MuJoCo.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+console = Console(width=110) if not sys.stdout.isatty() else Console()
+
+Integrator = Enum("Integrator", {name: name for name in INTEGRATORS}, type=str)  # type: ignore[misc]
+
+
+class ControllerName(str, Enum):
+    afc = "afc"
+    pd = "pd"
+
+
+class DisturbanceName(str, Enum):
+    torque = "torque"
+    spring = "spring"
+    harmonic = "harmonic"
+
+
+_AFC, _PD, _SIM = AFCGains(), PDGains(), SimulationSettings()
+COption = Annotated[float, typer.Option("--c", help="AFC inertia-estimate factor: IN = c·diag(H) [-].")]
+KcOption = Annotated[float, typer.Option("--kc", help="AFC constant Kc [-] (1 = full AFC).")]
+TimestepOption = Annotated[float, typer.Option("--timestep", help="Simulation and control step [s].")]
+IntegratorOption = Annotated[Integrator, typer.Option("--integrator", help="MuJoCo integrator.")]
+DurationOption = Annotated[float, typer.Option("--duration", help="Simulated time [s].")]
+FeedforwardOption = Annotated[bool, typer.Option(
+    "--feedforward/--no-feedforward", help="AFC: add the path's joint acceleration to θ̈ref.")]
+OutOption = Annotated[Path, typer.Option("--out", help="Folder for results.json and timings.json.")]
+CheckOption = Annotated[bool, typer.Option(
+    "--check", help="Exit 1 unless the paper's qualitative claims hold.")]
+
+
+def _settings(timestep: float, integrator: Integrator, duration: float) -> SimulationSettings:
+    return SimulationSettings(timestep_s=timestep, integrator=integrator.value, duration_s=duration)
+
+
+def _print_report(report: RunReport, *, claims: bool) -> bool:
+    """Print the table (and the claims); True when every claim holds."""
+    rows = table_rows(report)
+    table = Table(title="Track error, MuJoCo vs the paper's Table 1")
+    for column in rows[0]:
+        left = column in ("controller", "disturbance", "verdict")
+        table.add_column(column, justify="left" if left else "right", no_wrap=True)
+    for row in rows:
+        table.add_row(*row.values())
+    console.print(table)
+    if not claims:
+        return True
+    verdicts = report.claims()
+    for claim in verdicts:
+        console.print(f"{'PASS' if claim.holds else 'FAIL'}  {claim.text}")
+    return all(c.holds for c in verdicts)
+
+
+@app.command()
+def bench(
+    c: COption = _AFC.c,
+    kc: KcOption = _AFC.kc,
+    timestep: TimestepOption = _SIM.timestep_s,
+    integrator: IntegratorOption = Integrator(_SIM.integrator),  # type: ignore[call-arg]
+    duration: DurationOption = _SIM.duration_s,
+    feedforward: FeedforwardOption = _AFC.feedforward,
+    out: OutOption = Path("results"),
+    check: CheckOption = False,
+) -> None:
+    """Run the paper's eight cases (AFC and PD under each disturbance) as one batch."""
+    settings = _settings(timestep, integrator, duration)
+    afc = AFCGains(c=c, kc=kc, feedforward=feedforward)
+    scenarios = bench_scenarios(afc, PDGains(), settings)
+    out = prepare_output_dir(out)
+    report = run_scenarios(scenarios)
+    write_results(report, out, claims=True)
+    holds = _print_report(report, claims=True)
+    console.print(f"wrote {out / 'results.json'} ({report.wall_time_s:.2f} s wall)")
+    if check and not holds:
+        raise typer.Exit(code=1)
+
+
+@app.command()
+def run(
+    controller: Annotated[ControllerName, typer.Option("--controller", help="afc or pd.")] = ControllerName.afc,
+    disturbance: Annotated[list[DisturbanceName] | None, typer.Option(
+        "--disturbance", help="A disturbance to apply; repeat for several.")] = None,
+    kp: Annotated[float | None, typer.Option(
+        "--kp", help="Position gain: AFC [s^-2] (default 750), PD [N m/rad] (default 700).")] = None,
+    kd: Annotated[float | None, typer.Option(
+        "--kd", help="Velocity gain: AFC [s^-1] (default 500), PD [N m s/rad] (default 2.5).")] = None,
+    c: COption = _AFC.c,
+    kc: KcOption = _AFC.kc,
+    torque: Annotated[tuple[float, float], typer.Option(
+        "--torque-nm", help="Constant disturbance torque on (shoulder, elbow) [N m].")] = (10.0, 10.0),
+    amplitude: Annotated[float, typer.Option("--harmonic-amplitude", help="Harmonic force amplitude [N].")] = 15.0,
+    frequency: Annotated[float, typer.Option(
+        "--harmonic-frequency", help="Harmonic force frequency [rad/s].")] = 5.0,
+    stiffness: Annotated[float, typer.Option("--spring-stiffness", help="Spring stiffness [N/m].")] = 250.0,
+    anchor: Annotated[tuple[float, float], typer.Option(
+        "--spring-anchor", help="Spring's fixed point (x, y) [m].")] = (0.25, 0.1),
+    timestep: TimestepOption = _SIM.timestep_s,
+    integrator: IntegratorOption = Integrator(_SIM.integrator),  # type: ignore[call-arg]
+    duration: DurationOption = _SIM.duration_s,
+    feedforward: FeedforwardOption = _AFC.feedforward,
+    out: OutOption = Path("results"),
+) -> None:
+    """Run one scenario: a controller under any combination of disturbances."""
+    settings = _settings(timestep, integrator, duration)
+    gains: AFCGains | PDGains
+    if controller is ControllerName.afc:
+        gains = AFCGains(kp=_AFC.kp if kp is None else kp, kd=_AFC.kd if kd is None else kd,
+                         c=c, kc=kc, feedforward=feedforward)
+    else:
+        gains = PDGains(kp=_PD.kp if kp is None else kp, kd=_PD.kd if kd is None else kd)
+    chosen = {d.value for d in disturbance or []}
+    disturbances: list[Disturbance] = []
+    if "torque" in chosen:
+        disturbances.append(ConstantTorque(torque_nm=torque))
+    if "harmonic" in chosen:
+        disturbances.append(HarmonicForce(amplitude_n=amplitude, frequency_rad_s=frequency))
+    if "spring" in chosen:
+        disturbances.append(Spring(stiffness_n_per_m=stiffness, anchor_m=anchor))
+    scenario = Scenario(controller=gains, disturbances=tuple(disturbances), simulation=settings)
+    out = prepare_output_dir(out)
+    report = run_scenarios([scenario])
+    write_results(report, out, claims=False)
+    _print_report(report, claims=False)
+    console.print(f"wrote {out / 'results.json'} ({report.wall_time_s:.2f} s wall)")
+
+
+def main() -> None:
+    """Console entry point: bad input is one line on stderr and exit code 2, never a traceback."""
+    try:
+        code = app(standalone_mode=False)
+    except (ScenarioError, OutputError) as error:
+        print(f"afc-mujoco: error: {error}", file=sys.stderr)
+        sys.exit(2)
+    except typer.Abort:
+        print("afc-mujoco: aborted", file=sys.stderr)
+        sys.exit(130)
+    except typer.TyperException as error:  # click's usage errors: bad option names and values
+        message = error.format_message() if hasattr(error, "format_message") else str(error)
+        print(f"afc-mujoco: error: {message}", file=sys.stderr)
+        sys.exit(getattr(error, "exit_code", 2))
+    sys.exit(code if isinstance(code, int) else 0)

@@ -1,0 +1,45 @@
+"""The paper's Table 1 (mean track error [m]) and its qualitative claims."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+TABLE_1_MEAN_ERROR_M: dict[tuple[str, str], float] = {
+    ("afc", "none"): 0.000298,
+    ("afc", "torque"): 0.000262,
+    ("afc", "spring"): 0.000886,
+    ("afc", "harmonic"): 0.00085,
+    ("pd", "none"): 0.001294,
+    ("pd", "torque"): 0.008386,
+    ("pd", "spring"): 0.003872,
+    ("pd", "harmonic"): 0.00574,
+}
+DISTURBANCE_CASES = ("none", "torque", "spring", "harmonic")
+AFC_MAX_MEAN_ERROR_M = 0.001  # "AFC stays below 1 mm in every case"
+PD_OVER_AFC_UNDER_TORQUE = 5.0  # PD "worst under the constant torque": at least this many times AFC
+
+
+@dataclass(frozen=True)
+class Claim:
+    """One qualitative claim of the paper and whether a run upholds it."""
+
+    text: str
+    holds: bool
+
+
+def check_claims(mean_error_m: dict[tuple[str, str], float | None]) -> list[Claim]:
+    """The paper's claims judged on measured mean errors (None = unstable, which fails any claim)."""
+    claims = []
+    for case in DISTURBANCE_CASES:
+        afc = mean_error_m.get(("afc", case))
+        claims.append(Claim(
+            f"AFC mean track error under 1 mm ({case})",
+            afc is not None and afc < AFC_MAX_MEAN_ERROR_M,
+        ))
+    for case in DISTURBANCE_CASES[1:]:
+        afc, pd = mean_error_m.get(("afc", case)), mean_error_m.get(("pd", case))
+        factor = PD_OVER_AFC_UNDER_TORQUE if case == "torque" else 1.0
+        text = (f"PD at least {factor:g}x worse than AFC ({case})" if factor > 1
+                else f"PD worse than AFC ({case})")
+        claims.append(Claim(text, afc is not None and (pd is None or pd > factor * afc)))
+    return claims

@@ -1,0 +1,74 @@
+"""Result files: JSON with no NaN or Infinity, written atomically (a temporary file renamed into place)."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import mujoco
+
+from afc_mujoco import __version__
+from afc_mujoco.paper import TABLE_1_MEAN_ERROR_M
+from afc_mujoco.simulation import ScenarioResult
+
+
+class OutputError(OSError):
+    """An output folder or file cannot be written."""
+
+
+def prepare_output_dir(path: Path) -> Path:
+    """Create the output folder if needed and check that it can be written; raise OutputError if not."""
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=path, prefix=".write-check-"):
+            pass
+    except OSError as error:
+        raise OutputError(f"cannot write to output folder '{path}': {error.strerror or error}") from None
+    return path
+
+
+def write_atomic(path: Path, write: Any, *, binary: bool = False) -> None:
+    """Call write(file) on a temporary file beside path, then rename it to path.
+
+    A failure or interruption leaves no file under the final name.
+    """
+    descriptor, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".partial")
+    try:
+        with os.fdopen(descriptor, "wb" if binary else "w", encoding=None if binary else "utf-8") as file:
+            write(file)
+        os.replace(temporary, path)
+    except BaseException:
+        Path(temporary).unlink(missing_ok=True)
+        raise
+
+
+def write_json(path: Path, payload: dict[str, Any]) -> None:
+    """Write payload as indented JSON; NaN or Infinity anywhere is an error, not output."""
+    text = json.dumps(payload, indent=2, allow_nan=False) + "\n"
+    write_atomic(path, lambda file: file.write(text))
+
+
+def versions() -> dict[str, str]:
+    """Versions that determine the numbers."""
+    return {"afc_mujoco": __version__, "mujoco": mujoco.__version__}
+
+
+def case_record(result: ScenarioResult) -> dict[str, Any]:
+    """One scenario's JSON record: identity, all parameters, verdict, metrics, the paper's value."""
+    scenario, metrics = result.scenario, result.metrics
+    return {
+        "controller": scenario.controller_name,
+        "disturbance": scenario.disturbance_name,
+        "parameters": scenario.parameters(),
+        "stable": result.stable,
+        "diverged_at_s": result.diverged_at_s,
+        "mean_error_m": metrics.mean_error_m if metrics else None,
+        "rms_error_m": metrics.rms_error_m if metrics else None,
+        "max_error_m": metrics.max_error_m if metrics else None,
+        "paper_mean_error_m": TABLE_1_MEAN_ERROR_M.get(
+            (scenario.controller_name, scenario.disturbance_name)
+        ),
+    }
