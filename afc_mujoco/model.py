@@ -87,6 +87,7 @@ def build_batch(
     batch.option.integrator = integrator
     for i, variant in enumerate(variants):
         arm = mujoco.MjSpec.from_file(path)
+        arm.option.timestep, arm.option.integrator = timestep_s, integrator  # no attach conflict
         if variant.payload_mass_kg is not None:
             arm.body("payload").mass = variant.payload_mass_kg
         arm.tendon("spring").stiffness[0] = variant.spring_stiffness_n_per_m
