@@ -12,7 +12,7 @@
   | elbow motor                 | 0.8 kg point mass at the elbow | paper mass, NOTES placement |
   | payload                     | 0.1 kg point mass at the end point | paper mass, NOTES placement |
   | motor torque constant Kt    | 0.263 N m/A = actuator gear | paper |
-  | motor current limit         | +-100 A (26.3 N m), far above what the paper's runs need | this project |
+  | motor current limit         | none (the paper models none) | this project |
   | joints                      | hinges about the vertical z axis, no damping, friction or limits | paper: horizontal plane |
 
   The arm moves in the horizontal x-y plane; gravity acts along -z and so produces no joint torque.
@@ -33,7 +33,9 @@
     <joint type="hinge" axis="0 0 1" damping="0" frictionloss="0" armature="0"/>
     <geom type="capsule" size="0.01" contype="0" conaffinity="0" mass="0" rgba="0.6 0.6 0.65 1"/>
     <site size="0.008" rgba="0.9 0.2 0.2 1"/>
-    <motor gear="0.263" ctrlrange="-100 100"/>
+    <!-- control = motor current [A]; joint torque = gear * current. No current limit: the
+         paper models none (see README, "Current limit"). -->
+    <motor gear="0.263" ctrllimited="false"/>
   </default>
 
   <worldbody>
@@ -52,8 +54,8 @@
       </body>
       <body name="forearm" pos="0.25 0 0">
         <joint name="elbow"/>
-        <!-- rod m2 = 0.25 kg, l2 = 0.2236 m: Izz = m2 l2^2 / 12 = 0.00104156 kg m^2 -->
-        <inertial pos="0.1118 0 0" mass="0.25" diaginertia="0.0000125 0.0010415633 0.0010415633"/>
+        <!-- rod m2 = 0.25 kg, l2 = 0.2236 m: Izz = m2 l2^2 / 12 = 0.00104160 kg m^2 -->
+        <inertial pos="0.1118 0 0" mass="0.25" diaginertia="0.0000125 0.00104160333333 0.00104160333333"/>
         <geom name="forearm" fromto="0 0 0 0.2236 0 0"/>
         <body name="payload" pos="0.2236 0 0">
           <!-- point mass at the end point; its centre of mass is the end point, so a force
@@ -83,7 +85,8 @@
   </sensor>
 
   <keyframe>
-    <!-- on the paper's circle at t = 0, end point (0.25, 0.2) m, elbow-positive branch -->
-    <key name="path_start" qpos="0 0"/>
+    <!-- home pose: on the paper's circle at t = 0, end point (0.25, 0.2) m, elbow-positive
+         branch, moving with the path's joint velocity (tests check it against the IK) -->
+    <key name="path_start" qpos="-0.0945295811 1.6603341574" qvel="0.0040094386 -0.8980518333"/>
   </keyframe>
 </mujoco>

@@ -1,0 +1,55 @@
+"""Where and why our Table 1 differs from the paper's: the same eight cases under variants.
+
+Prints a Markdown table of mean track error [mm] for AFC and PD under the paper's four cases,
+at bench's defaults and with one setting changed at a time, and the AFC stability bound on c
+along the path (afc_mujoco.analysis). README.md quotes its output.
+
+    python benchmarks/paper_differences.py
+"""
+
+from __future__ import annotations
+
+from afc_mujoco.analysis import c_bound_along_path
+from afc_mujoco.bench import PAPER_DISTURBANCES
+from afc_mujoco.controllers import AFCGains, PDGains
+from afc_mujoco.paper import DISTURBANCE_CASES, TABLE_1_MEAN_ERROR_M
+from afc_mujoco.path import CirclePath
+from afc_mujoco.scenario import Scenario, SimulationSettings
+from afc_mujoco.simulation import simulate
+
+VARIANTS: list[tuple[str, AFCGains | PDGains, SimulationSettings]] = [
+    ("AFC, bench defaults (c = 0.8)", AFCGains(), SimulationSettings()),
+    *[(f"AFC, c = {c}", AFCGains(c=c), SimulationSettings()) for c in (0.4, 0.6, 1.0, 1.1, 1.2)],
+    ("AFC, with feed-forward", AFCGains(feedforward=True), SimulationSettings()),
+    ("AFC, timestep 0.5 ms", AFCGains(), SimulationSettings(timestep_s=0.0005)),
+    ("AFC, timestep 2 ms", AFCGains(), SimulationSettings(timestep_s=0.002)),
+    ("AFC, Euler integrator", AFCGains(), SimulationSettings(integrator="euler")),
+    ("PD, bench defaults", PDGains(), SimulationSettings()),
+    ("PD, timestep 0.5 ms", PDGains(), SimulationSettings(timestep_s=0.0005)),
+    ("PD, Kd = 25", PDGains(kd=25.0), SimulationSettings()),
+]
+
+
+def cell(result_metrics: object) -> str:
+    return f"{result_metrics.mean_error_m * 1e3:.3f}" if result_metrics else "unstable"  # type: ignore[attr-defined]
+
+
+def main() -> None:
+    print("| variant | " + " | ".join(DISTURBANCE_CASES) + " |")
+    print("|---|" + "---:|" * len(DISTURBANCE_CASES))
+    for controller in ("afc", "pd"):
+        paper = [f"{TABLE_1_MEAN_ERROR_M[(controller, case)] * 1e3:.3f}" for case in DISTURBANCE_CASES]
+        print(f"| paper, {controller.upper()} | " + " | ".join(paper) + " |")
+    for label, gains, settings in VARIANTS:
+        scenarios = [Scenario(controller=gains, disturbances=PAPER_DISTURBANCES[case], simulation=settings)
+                     for case in DISTURBANCE_CASES]
+        print(f"| {label} | " + " | ".join(cell(r.metrics) for r in simulate(scenarios)) + " |")
+    bound = c_bound_along_path(CirclePath())
+    print(f"\nAFC one-step-delay bound on c along the path: 2/λmax(diag(H)H⁻¹) from {bound.min():.3f}"
+          f" to {bound.max():.3f} (payload 0.1 kg)")
+    for payload in (0.0, 0.5, 1.0):
+        print(f"  payload {payload} kg: min bound {c_bound_along_path(CirclePath(), payload_mass_kg=payload).min():.3f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,67 @@
+"""The MJCF's home keyframe is the path's start, and the AFC stability bound on c is real."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from afc_mujoco.analysis import c_bound_along_path, coupling_eigenvalues
+from afc_mujoco.controllers import AFCGains
+from afc_mujoco.disturbances import ConstantTorque
+from afc_mujoco.kinematics import TwoLinkKinematics
+from afc_mujoco.model import load_arm_model
+from afc_mujoco.path import CirclePath, joint_reference
+from afc_mujoco.scenario import Scenario, SimulationSettings
+from afc_mujoco.simulation import simulate
+
+
+def test_home_keyframe_is_the_start_of_the_path() -> None:
+    model = load_arm_model()
+    key = model.key("path_start")
+    ref = joint_reference(CirclePath(), TwoLinkKinematics.from_model(model), np.array([0.0]))
+    np.testing.assert_allclose(key.qpos, ref.q[0], atol=1e-9)
+    np.testing.assert_allclose(key.qvel, ref.qd[0], atol=1e-9)
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, key.id)
+    mujoco.mj_kinematics(model, data)
+    np.testing.assert_allclose(data.site("tip").xpos[:2], [0.25, 0.2], atol=1e-9)
+
+
+def closed_form_h(t2: float, payload: float = 0.1) -> np.ndarray:
+    """Two-link H with the paper's numbers typed in (uniform rods, point masses)."""
+    l1, l2, m1, m2, me = 0.25, 0.2236, 0.3, 0.25, 0.8
+    s2, j2 = m2 * l2 / 2 + payload * l2, m2 * l2**2 / 3 + payload * l2**2
+    h11 = m1 * l1**2 / 3 + me * l1**2 + (m2 + payload) * l1**2 + j2 + 2 * l1 * s2 * np.cos(t2)
+    h12 = j2 + l1 * s2 * np.cos(t2)
+    return np.array([[h11, h12], [h12, j2]])
+
+
+def test_coupling_eigenvalues_against_closed_form() -> None:
+    for t2 in (0.3, 1.0, 1.66, 2.5):
+        h = closed_form_h(t2)
+        expected = np.linalg.eigvals(np.diag(np.diag(h)) @ np.linalg.inv(h)).real
+        np.testing.assert_allclose(coupling_eigenvalues(h), np.sort(expected), rtol=1e-12)
+        # For a 2x2 H the eigenvalues of diag(H)·H⁻¹ are 1/(1 ± ρ), ρ = |h12|/sqrt(h11 h22)
+        rho = np.sqrt(h[0, 1] ** 2 / (h[0, 0] * h[1, 1]))
+        np.testing.assert_allclose(coupling_eigenvalues(h), [1 / (1 + rho), 1 / (1 - rho)], rtol=1e-12)
+    assert np.allclose(coupling_eigenvalues(np.diag([2.0, 3.0])), [1.0, 1.0])
+
+
+def test_bound_along_path_uses_the_payload() -> None:
+    period = np.pi
+    t = np.linspace(0.0, period, 720, endpoint=False)
+    q = joint_reference(CirclePath(), TwoLinkKinematics(l1=0.25, l2=0.2236), t).q
+    for payload in (0.1, 1.0):
+        expected = np.array([2 / coupling_eigenvalues(closed_form_h(t2, payload))[-1] for t2 in q[:, 1]])
+        np.testing.assert_allclose(c_bound_along_path(CirclePath(), payload_mass_kg=payload), expected, rtol=1e-9)
+
+
+def test_simulated_afc_respects_the_bound_for_a_heavy_payload() -> None:
+    """Payload 1 kg: the bound's minimum is about 0.75. Below it AFC tracks; well above it, it breaks."""
+    bound = c_bound_along_path(CirclePath(), payload_mass_kg=1.0).min()
+    settings = SimulationSettings(duration_s=4.0)
+    low, high = (Scenario(controller=AFCGains(c=c), disturbances=(ConstantTorque(),), payload_mass_kg=1.0,
+                          simulation=settings) for c in (0.7 * bound, 1.3 * bound))
+    low_result, high_result = simulate([low, high])
+    assert low_result.stable and low_result.metrics.mean_error_m < 1e-3
+    assert not high_result.stable
