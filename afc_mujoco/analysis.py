@@ -1,17 +1,24 @@
-"""Why AFC breaks at large c: the one-step-delayed disturbance estimate as a discrete loop.
+"""Where AFC breaks: the discrete closed loop, linearised at frozen poses along the path.
 
-With the measured torque and acceleration one step old, the motor torque obeys, at a frozen pose,
-    Tq_k = (I − IN·H⁻¹) Tq_{k−1} + (terms that do not depend on Tq),
-since Td*_k = Tq_{k−1} − IN·θ̈_{k−1} and θ̈_{k−1} = H⁻¹ (Tq_{k−1} − Td − h). With IN = c·diag(H)
-the loop is stable while the spectral radius of I − c·diag(H)·H⁻¹ is below 1, that is while
-c < 2 / λmax(diag(H)·H⁻¹) (the eigenvalues are real and positive: H is symmetric positive
-definite). The bound depends on the pose through H's coupling term and on the payload.
+Per step of length h the controller holds the motor torque u_k; the measured torque and
+acceleration it uses are one step old. At a frozen pose, with the Coriolis terms and the
+reference's motion left out, the loop is linear in x_k = (e_k, ė_k, u_{k−1}) [rad, rad/s, N m]:
+
+    u_k     = −IN·Kp·e_k − IN·Kd·ė_k + Kc·(I − IN·H⁻¹)·u_{k−1}     (AFC, eqs. 3-5, IN = c·diag(H))
+    ė_{k+1} = ė_k + h·H⁻¹·u_k
+    e_{k+1} = e_k + h·ė_k + h²/2·H⁻¹·u_k                            (exact for a held torque)
+
+It is stable at that pose while the spectral radius of the 6x6 map is below 1. With the outer
+gains set to zero only the inner loop u_k = (I − c·diag(H)·H⁻¹)·u_{k−1} is left, stable while
+c < 2/λmax(diag(H)·H⁻¹): the one-step-delay bound. The outer loop (Kd·h = 0.5 at the paper's
+gains and 1 ms) lowers the limit further; `critical_c` finds it.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from afc_mujoco.controllers import AFCGains
 from afc_mujoco.inertia import MujocoInertiaDiagonal
 from afc_mujoco.kinematics import TwoLinkKinematics
 from afc_mujoco.model import ArmVariant, build_batch
@@ -25,14 +32,53 @@ def coupling_eigenvalues(h: np.ndarray) -> np.ndarray:
     return np.sort(np.linalg.eigvals(d).real, axis=-1)
 
 
-def c_bound_along_path(path: CirclePath, *, payload_mass_kg: float | None = None,
-                       samples: int = 720) -> np.ndarray:
-    """2 / λmax(diag(H)·H⁻¹) at `samples` points over one revolution of the path: (samples,)."""
+def path_inertia(path: CirclePath, *, payload_mass_kg: float | None = None, samples: int = 360) -> np.ndarray:
+    """H (samples, 2, 2) [kg m^2] of the simulated arm at poses spread over one revolution of the path."""
     batch = build_batch([ArmVariant(payload_mass_kg=payload_mass_kg)], timestep_s=0.001,
                         integrator=INTEGRATORS["rk4"])
     kinematics = TwoLinkKinematics.from_model(batch.model, "arm0/")
     period = 2 * np.pi / path.angular_rate_rad_s
     ref = joint_reference(path, kinematics, np.linspace(0.0, period, samples, endpoint=False))
     inertia = MujocoInertiaDiagonal(batch)
-    h = np.stack([inertia.matrix(q[None])[0] for q in ref.q])
-    return 2.0 / coupling_eigenvalues(h)[:, -1]
+    return np.stack([inertia.matrix(q[None])[0] for q in ref.q])
+
+
+def c_bound_along_path(path: CirclePath, *, payload_mass_kg: float | None = None,
+                       samples: int = 720) -> np.ndarray:
+    """The inner loop's one-step-delay bound 2/λmax(diag(H)·H⁻¹) at each sampled pose: (samples,)."""
+    return 2.0 / coupling_eigenvalues(path_inertia(path, payload_mass_kg=payload_mass_kg, samples=samples))[:, -1]
+
+
+def afc_loop_matrix(h: np.ndarray, gains: AFCGains, timestep_s: float) -> np.ndarray:
+    """The 6x6 map x_k -> x_{k+1} of the linearised discrete AFC loop at inertia h (2, 2)."""
+    inertia = gains.c * np.diag(np.diag(h))
+    h_inv = np.linalg.inv(h)
+    eye, zero = np.eye(2), np.zeros((2, 2))
+    control = np.hstack([-gains.kp * inertia, -gains.kd * inertia, gains.kc * (eye - inertia @ h_inv)])
+    step = timestep_s
+    error = np.hstack([eye, step * eye, zero]) + (step * step / 2) * h_inv @ control
+    rate = np.hstack([zero, eye, zero]) + step * h_inv @ control
+    return np.vstack([error, rate, control])
+
+
+def spectral_radius(h: np.ndarray, gains: AFCGains, timestep_s: float) -> float:
+    """Largest |eigenvalue| of the loop map at inertia h: below 1 means stable at that pose."""
+    return float(np.max(np.abs(np.linalg.eigvals(afc_loop_matrix(h, gains, timestep_s)))))
+
+
+def critical_c(inertias: np.ndarray, gains: AFCGains, timestep_s: float, *, tolerance: float = 1e-4) -> float:
+    """Smallest c [-] at which the loop is unstable at some pose of inertias (S, 2, 2), by bisection.
+
+    Searches c in (0, 4]; returns 4.0 if the loop is stable at every pose up to there.
+    """
+    def unstable(c: float) -> bool:
+        trial = AFCGains(kp=gains.kp, kd=gains.kd, c=c, kc=gains.kc)
+        return any(spectral_radius(h, trial, timestep_s) > 1.0 for h in inertias)
+
+    low, high = 0.0, 4.0
+    if not unstable(high):
+        return high
+    while high - low > tolerance:
+        middle = (low + high) / 2
+        low, high = (low, middle) if unstable(middle) else (middle, high)
+    return high

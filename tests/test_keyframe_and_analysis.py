@@ -65,3 +65,60 @@ def test_simulated_afc_respects_the_bound_for_a_heavy_payload() -> None:
     low_result, high_result = simulate([low, high])
     assert low_result.stable and low_result.metrics.mean_error_m < 1e-3
     assert not high_result.stable
+
+
+def test_linearised_loop_matches_mujoco_near_a_frozen_pose() -> None:
+    """Iterating the 6x6 loop map reproduces MuJoCo + AFCController for a small regulation error."""
+    from afc_mujoco.analysis import afc_loop_matrix, spectral_radius
+    from afc_mujoco.controllers import AFCController, Measurement, ReferenceSample
+    from afc_mujoco.inertia import MujocoInertiaDiagonal
+    from afc_mujoco.model import ArmVariant, build_batch
+    from afc_mujoco.scenario import INTEGRATORS
+
+    step = 0.001
+    batch = build_batch([ArmVariant()], timestep_s=step, integrator=INTEGRATORS["rk4"])
+    model, data = batch.model, mujoco.MjData(batch.model)
+    pose, offset = np.array([0.3, 1.2]), np.array([2e-5, -1e-5])
+    for c, steps in ((0.8, 200), (1.0, 25)):  # stable at this pose, and growing about 1.4x a step
+        gains = AFCGains(c=c)
+        inertia = MujocoInertiaDiagonal(batch)
+        controller = AFCController([gains], batch.motor_gear, inertia)
+        reference = ReferenceSample(q=pose, qd=np.zeros(2), qdd=np.zeros(2))
+        mujoco.mj_resetData(model, data)
+        data.qpos[:] = pose + offset
+        loop = afc_loop_matrix(inertia.matrix(pose[None])[0], gains, step)
+        assert (spectral_radius(inertia.matrix(pose[None])[0], gains, step) > 1.0) == (c > 0.9)
+        x = np.concatenate([offset, np.zeros(4)])
+        qdd, torque, last_qd = np.zeros((1, 2)), np.zeros((1, 2)), np.zeros(2)
+        for _ in range(steps):
+            measured = Measurement(data.qpos[None].copy(), data.qvel[None].copy(), qdd, torque)
+            data.ctrl[:] = controller.currents(measured, reference, slice(0, 1))[0]
+            mujoco.mj_step(model, data)
+            qdd = ((data.qvel - last_qd) / step)[None]
+            last_qd = data.qvel.copy()
+            torque = data.sensordata[None].copy()
+            x = loop @ x
+        np.testing.assert_allclose(data.qpos - pose, x[:2], rtol=2e-3, atol=1e-9)
+        np.testing.assert_allclose(torque[0], x[4:], rtol=2e-3, atol=1e-9)
+
+
+def test_critical_c_separates_stable_from_unstable_runs() -> None:
+    """The linearised prediction at 1 ms (about 0.95) against full nonlinear runs just below and above it."""
+    from afc_mujoco.analysis import critical_c, path_inertia
+
+    c_star = critical_c(path_inertia(CirclePath(), samples=120), AFCGains(), 0.001, tolerance=1e-3)
+    assert 0.85 < c_star < 1.05
+    settings = SimulationSettings(duration_s=3.2)
+    below, above = simulate([Scenario(controller=AFCGains(c=f * c_star), disturbances=(ConstantTorque(),),
+                                      simulation=settings) for f in (0.93, 1.1)])
+    assert below.stable and below.metrics.mean_error_m < 1e-3
+    assert not above.stable
+
+
+def test_inner_loop_limit_is_the_outer_loop_free_limit_of_critical_c() -> None:
+    from afc_mujoco.analysis import critical_c, path_inertia
+
+    inertias = path_inertia(CirclePath(), samples=120)
+    no_outer_loop = AFCGains(kp=1e-9, kd=1e-9)
+    assert abs(critical_c(inertias, no_outer_loop, 0.001, tolerance=1e-5)
+               - c_bound_along_path(CirclePath(), samples=120).min()) < 1e-4
