@@ -24,7 +24,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import closed_form as cf
-from afc_mujoco.controllers import PDGains
+from afc_mujoco.controllers import AFCGains, PDGains
 from afc_mujoco.disturbances import ConstantTorque, HarmonicForce, Spring
 from afc_mujoco.scenario import Scenario, SimulationSettings
 from afc_mujoco.simulation import simulate
@@ -71,11 +71,16 @@ def _rhs(torque: tuple[float, float], k: float, anchor: tuple[float, float], fx:
     return rhs
 
 
-def oracle_run(params: dict, duration_s: float = DURATION_S, h: float = STEP_S):
-    """Times (n+1,), joint angles and velocities (n+1, 2) at t_0..t_n, mean track error over k = 1..n."""
+def oracle_run(params: dict, duration_s: float = DURATION_S, h: float = STEP_S, afc: AFCGains | None = None):
+    """Times (n+1,), joint angles and velocities (n+1, 2) at t_0..t_n, mean track error over k = 1..n.
+
+    With `afc`, the arm is driven by the oracle's own AFC (paper eqs. 3-5): IN = c·diag(H) with H
+    the closed form at the measured angles; Td* from the previous interval's motor torque and
+    its measured acceleration (Δq'/h); no feed-forward unless afc.feedforward.
+    """
     n = int(round(duration_s / h))
     t = np.arange(n + 1) * h
-    q_ref, qd_ref, _ = cf.joint_reference(t)
+    q_ref, qd_ref, qdd_ref = cf.joint_reference(t)
     td = params.get("torque", (0.0, 0.0))
     k = params.get("k", 0.0)
     anchor = params.get("anchor", (0.25, 0.1))
@@ -83,8 +88,16 @@ def oracle_run(params: dict, duration_s: float = DURATION_S, h: float = STEP_S):
     y = np.concatenate([q_ref[0], qd_ref[0]])  # start on the path with the path's velocity
     state = np.empty((n + 1, 4))
     state[0] = y
+    last_motor, last_acceleration = np.zeros(2), np.zeros(2)  # nothing measured before the first step
     for i in range(n):
-        tau = KP * (q_ref[i] - y[:2]) + KD * (qd_ref[i] - y[2:])
+        if afc is None:
+            tau = KP * (q_ref[i] - y[:2]) + KD * (qd_ref[i] - y[2:])
+        else:
+            qdd_command = afc.kp * (q_ref[i] - y[:2]) + afc.kd * (qd_ref[i] - y[2:])
+            qdd_command = qdd_command + (qdd_ref[i] if afc.feedforward else 0.0)
+            inertia = afc.c * np.diag(cf.inertia_matrix(y[1]))
+            estimate = last_motor - inertia * last_acceleration
+            tau = inertia * qdd_command + afc.kc * estimate
         motor = cf.KT * (tau / cf.KT)  # current tau/Kt through gear Kt
         fx = amplitude * math.sin(omega * t[i])  # held over [t_i, t_i+1]
         sol = solve_ivp(
@@ -92,6 +105,8 @@ def oracle_run(params: dict, duration_s: float = DURATION_S, h: float = STEP_S):
             (t[i], t[i + 1]), y, method="DOP853", rtol=1e-11, atol=1e-13,
         )
         assert sol.success
+        last_acceleration = (sol.y[2:, -1] - y[2:]) / h
+        last_motor = motor
         y = sol.y[:, -1]
         state[i + 1] = y
     q, qd = state[:, :2], state[:, 2:]
@@ -147,3 +162,22 @@ def test_reported_error_series_matches_oracle_geometry(runs):
     assert result.metrics.mean_error_m == pytest.approx(expected[1:].mean(), rel=1e-12)
     assert result.metrics.max_error_m == pytest.approx(expected[1:].max(), rel=1e-12)
     assert result.metrics.rms_error_m == pytest.approx(np.sqrt(np.mean(expected[1:] ** 2)), rel=1e-12)
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_afc_closed_loop_matches_oracle(name):
+    """AFC at c = 0.8 under each disturbance: MuJoCo + AFCController against the oracle's own AFC.
+
+    Measured: joint angles agree to 3.4e-9 rad (spring; <2e-11 otherwise), mean error to 4.3e-7
+    relative. The spring case is the loosest: MuJoCo's RK4 against DOP853 on a continuous spring.
+    """
+    disturbances, params = CASES[name]
+    gains = AFCGains(c=0.8)
+    duration = 1.6  # half a revolution: AFC's fast loop makes each run costlier to check
+    scenario = Scenario(controller=gains, disturbances=disturbances,
+                        simulation=SimulationSettings(timestep_s=STEP_S, duration_s=duration))
+    (result,) = simulate([scenario], keep_traces=True)
+    _, q, _, oracle_mean = oracle_run(params, duration_s=duration, afc=gains)
+    assert result.stable
+    assert result.metrics.mean_error_m == pytest.approx(oracle_mean, rel=1e-5), name
+    np.testing.assert_allclose(result.traces.q, q, rtol=0, atol=2e-8, err_msg=name)
