@@ -1,15 +1,15 @@
 """Where and why our Table 1 differs from the paper's: the same eight cases under variants.
 
 Prints a Markdown table of mean track error [mm] for AFC and PD under the paper's four cases,
-at bench's defaults and with one setting changed at a time, and the AFC stability bound on c
-along the path (afc_mujoco.analysis). README.md quotes its output.
+at bench's defaults and with one setting changed at a time, and the AFC stability limits on c
+that the linearised discrete loop predicts (afc_mujoco.analysis). README.md quotes its output.
 
     python benchmarks/paper_differences.py
 """
 
 from __future__ import annotations
 
-from afc_mujoco.analysis import c_bound_along_path
+from afc_mujoco.analysis import c_bound_along_path, critical_c, path_inertia
 from afc_mujoco.bench import PAPER_DISTURBANCES
 from afc_mujoco.controllers import AFCGains, PDGains
 from afc_mujoco.paper import DISTURBANCE_CASES, TABLE_1_MEAN_ERROR_M
@@ -26,6 +26,7 @@ VARIANTS: list[tuple[str, AFCGains | PDGains, SimulationSettings]] = [
     ("AFC, Euler integrator", AFCGains(), SimulationSettings(integrator="euler")),
     ("PD, bench defaults", PDGains(), SimulationSettings()),
     ("PD, timestep 0.5 ms", PDGains(), SimulationSettings(timestep_s=0.0005)),
+    ("PD, Kd = 10", PDGains(kd=10.0), SimulationSettings()),
     ("PD, Kd = 25", PDGains(kd=25.0), SimulationSettings()),
 ]
 
@@ -44,11 +45,14 @@ def main() -> None:
         scenarios = [Scenario(controller=gains, disturbances=PAPER_DISTURBANCES[case], simulation=settings)
                      for case in DISTURBANCE_CASES]
         print(f"| {label} | " + " | ".join(cell(r.metrics) for r in simulate(scenarios)) + " |")
-    bound = c_bound_along_path(CirclePath())
-    print(f"\nAFC one-step-delay bound on c along the path: 2/λmax(diag(H)H⁻¹) from {bound.min():.3f}"
-          f" to {bound.max():.3f} (payload 0.1 kg)")
-    for payload in (0.0, 0.5, 1.0):
-        print(f"  payload {payload} kg: min bound {c_bound_along_path(CirclePath(), payload_mass_kg=payload).min():.3f}")
+    print("\nAFC stability limit on c along the path (afc_mujoco.analysis; Kp = 750, Kd = 500, Kc = 1):")
+    print("| payload (kg) | inner loop alone: min 2/λmax(diag(H)H⁻¹) | critical c, 0.5 ms | 1 ms | 2 ms |")
+    print("|---:|---:|---:|---:|---:|")
+    for payload in (0.0, 0.1, 0.5, 1.0):
+        inertias = path_inertia(CirclePath(), payload_mass_kg=payload)
+        inner = c_bound_along_path(CirclePath(), payload_mass_kg=payload).min()
+        limits = [critical_c(inertias, AFCGains(), step, tolerance=1e-3) for step in (0.0005, 0.001, 0.002)]
+        print(f"| {payload} | {inner:.3f} | " + " | ".join(f"{c:.3f}" for c in limits) + " |")
 
 
 if __name__ == "__main__":
