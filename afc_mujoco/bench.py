@@ -9,7 +9,7 @@ from typing import Any
 
 from afc_mujoco.controllers import AFCGains, PDGains
 from afc_mujoco.disturbances import ConstantTorque, Disturbance, HarmonicForce, Spring
-from afc_mujoco.paper import DISTURBANCE_CASES, TABLE_1_MEAN_ERROR_M, Claim, check_claims
+from afc_mujoco.paper import DISTURBANCE_CASES, Claim, check_claims
 from afc_mujoco.results import case_record, versions, write_json
 from afc_mujoco.scenario import Scenario, SimulationSettings
 from afc_mujoco.simulation import ScenarioResult, simulate
@@ -78,21 +78,23 @@ def write_results(report: RunReport, out: Path, *, claims: bool) -> None:
 
 def table_rows(report: RunReport) -> list[dict[str, str]]:
     """Printable rows: errors in mm, the paper's mean and our mean over the paper's."""
+    return record_rows([case_record(r) for r in report.results])
+
+
+def record_rows(records: list[dict[str, Any]]) -> list[dict[str, str]]:
+    """`table_rows` of case records as results.json stores them (`results.case_record`)."""
     rows = []
-    for r in report.results:
-        key = (r.scenario.controller_name, r.scenario.disturbance_name)
-        paper = TABLE_1_MEAN_ERROR_M.get(key)
-        m = r.metrics
+    for rec in records:
+        paper, mean = rec["paper_mean_error_m"], rec["mean_error_m"]
+        stable = mean is not None
         rows.append({
-            "controller": key[0],
-            "disturbance": key[1],
-            "mean (mm)": f"{m.mean_error_m * 1e3:.4f}" if m else "-",
+            "controller": rec["controller"],
+            "disturbance": rec["disturbance"],
+            "mean (mm)": f"{mean * 1e3:.4f}" if stable else "-",
             "paper (mm)": f"{paper * 1e3:.4f}" if paper is not None else "-",
-            "ours/paper": f"{m.mean_error_m / paper:.2f}" if m and paper else "-",
-            "rms (mm)": f"{m.rms_error_m * 1e3:.4f}" if m else "-",
-            "max (mm)": f"{m.max_error_m * 1e3:.4f}" if m else "-",
-            "verdict": "stable" if m else f"UNSTABLE at {r.diverged_at_s:.3f} s",
+            "ours/paper": f"{mean / paper:.2f}" if stable and paper else "-",
+            "rms (mm)": f"{rec['rms_error_m'] * 1e3:.4f}" if stable else "-",
+            "max (mm)": f"{rec['max_error_m'] * 1e3:.4f}" if stable else "-",
+            "verdict": "stable" if stable else f"UNSTABLE at {rec['diverged_at_s']:.3f} s",
         })
     return rows
-
-

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import subprocess
 import sys
+import time
 from enum import Enum
 from pathlib import Path
 from typing import Annotated
@@ -14,8 +16,13 @@ from rich.table import Table
 from afc_mujoco.bench import RunReport, bench_scenarios, run_scenarios, table_rows, write_results
 from afc_mujoco.controllers import AFCGains, PDGains
 from afc_mujoco.disturbances import ConstantTorque, Disturbance, HarmonicForce, Spring
+from afc_mujoco.figures import ReportError, write_report
+from afc_mujoco.recording import RECORDING_FILE, ViewerError, viewer_command, write_recording
 from afc_mujoco.results import OutputError, prepare_output_dir
 from afc_mujoco.scenario import INTEGRATORS, Scenario, ScenarioError, SimulationSettings
+from afc_mujoco.executors import ClusterError
+from afc_mujoco.sweep import SweepError
+from afc_mujoco.sweep_cli import sweep as sweep_command
 
 app = typer.Typer(
     help="Active Force Control vs PD on the Mailah-Hewit-Meeran two-link arm, simulated in MuJoCo.",
@@ -47,13 +54,23 @@ IntegratorOption = Annotated[Integrator, typer.Option("--integrator", help="MuJo
 DurationOption = Annotated[float, typer.Option("--duration", help="Simulated time [s].")]
 FeedforwardOption = Annotated[bool, typer.Option(
     "--feedforward/--no-feedforward", help="AFC: add the path's joint acceleration to θ̈ref.")]
-OutOption = Annotated[Path, typer.Option("--out", help="Folder for results.json and timings.json.")]
+OutOption = Annotated[Path, typer.Option(
+    "--out", help="Folder for results.json, timings.json and recording.rrd.")]
+RecordOption = Annotated[bool, typer.Option(
+    "--record/--no-record", help="Write the rerun recording recording.rrd into --out.")]
 CheckOption = Annotated[bool, typer.Option(
     "--check", help="Exit 1 unless the paper's qualitative claims hold.")]
 
 
 def _settings(timestep: float, integrator: Integrator, duration: float) -> SimulationSettings:
     return SimulationSettings(timestep_s=timestep, integrator=integrator.value, duration_s=duration)
+
+
+def _record(report: RunReport, out: Path, command: str) -> None:
+    """Write the run's recording into out and say where it is."""
+    start = time.perf_counter()
+    path = write_recording(out / RECORDING_FILE, report.results, command=command)
+    console.print(f"wrote {path} ({time.perf_counter() - start:.2f} s); open it with `afc-mujoco view {out}`")
 
 
 def _print_report(report: RunReport, *, claims: bool) -> bool:
@@ -84,13 +101,16 @@ def bench(
     feedforward: FeedforwardOption = _AFC.feedforward,
     out: OutOption = Path("results"),
     check: CheckOption = False,
+    record: RecordOption = True,
 ) -> None:
     """Run the paper's eight cases (AFC and PD under each disturbance) as one batch."""
     settings = _settings(timestep, integrator, duration)
     afc = AFCGains(c=c, kc=kc, feedforward=feedforward)
     scenarios = bench_scenarios(afc, PDGains(), settings)
     out = prepare_output_dir(out)
-    report = run_scenarios(scenarios)
+    report = run_scenarios(scenarios, keep_traces=record)
+    if record:
+        _record(report, out, "bench")
     write_results(report, out, claims=True)
     holds = _print_report(report, claims=True)
     console.print(f"wrote {out / 'results.json'} ({report.wall_time_s:.2f} s wall)")
@@ -122,6 +142,7 @@ def run(
     duration: DurationOption = _SIM.duration_s,
     feedforward: FeedforwardOption = _AFC.feedforward,
     out: OutOption = Path("results"),
+    record: RecordOption = True,
 ) -> None:
     """Run one scenario: a controller under any combination of disturbances."""
     settings = _settings(timestep, integrator, duration)
@@ -141,17 +162,43 @@ def run(
         disturbances.append(Spring(stiffness_n_per_m=stiffness, anchor_m=anchor))
     scenario = Scenario(controller=gains, disturbances=tuple(disturbances), simulation=settings)
     out = prepare_output_dir(out)
-    report = run_scenarios([scenario])
+    report = run_scenarios([scenario], keep_traces=record)
+    if record:
+        _record(report, out, "run")
     write_results(report, out, claims=False)
     _print_report(report, claims=False)
     console.print(f"wrote {out / 'results.json'} ({report.wall_time_s:.2f} s wall)")
+
+
+@app.command()
+def view(
+    path: Annotated[Path, typer.Argument(help="A .rrd recording, or a folder holding recording.rrd.")] = Path("results"),
+) -> None:
+    """Open a recording in rerun's viewer (the `rerun` command); never in CI or without a display."""
+    command = viewer_command(path)
+    console.print(f"opening {command[1]} in {command[0]}")
+    raise typer.Exit(code=subprocess.call(command))
+
+
+@app.command("report")
+def report_command(
+    results: Annotated[Path, typer.Argument(help="Folder of a run: results.json and recording.rrd.")] = Path("results"),
+    to: Annotated[Path | None, typer.Option(
+        "--to", help="Folder for the PNG figures and table.md [default: RESULTS/figures].")] = None,
+) -> None:
+    """Draw the paper's figures (path and track error per disturbance, AFC vs PD) and table.md."""
+    for path in write_report(results, results / "figures" if to is None else to):
+        console.print(f"wrote {path}")
+
+
+app.command("sweep")(sweep_command)
 
 
 def main() -> None:
     """Console entry point: bad input is one line on stderr and exit code 2, never a traceback."""
     try:
         code = app(standalone_mode=False)
-    except (ScenarioError, OutputError) as error:
+    except (ScenarioError, OutputError, ReportError, ViewerError, SweepError, ClusterError) as error:
         print(f"afc-mujoco: error: {error}", file=sys.stderr)
         sys.exit(2)
     except typer.Abort:

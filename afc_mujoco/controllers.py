@@ -78,14 +78,20 @@ class PDController:
     """PD joint control of a set of arms (per-arm gains)."""
 
     def __init__(self, gains: list[PDGains], kt: np.ndarray) -> None:
-        self.kp = np.array([[g.kp] for g in gains])  # (n, 1)
-        self.kd = np.array([[g.kd] for g in gains])  # (n, 1)
+        # Gains are stored (n, 2), one column per joint: no broadcasting in the per-step arithmetic.
+        self.kp = np.array([[g.kp, g.kp] for g in gains])  # (n, 2)
+        self.kd = np.array([[g.kd, g.kd] for g in gains])  # (n, 2)
         self.kt = kt  # (n, 2) [N m/A]
 
     def currents(self, m: Measurement, ref: ReferenceSample, arms: np.ndarray) -> np.ndarray:
         """Motor currents (n, 2) [A] = τ / Kt."""
-        torque = self.kp * (ref.q - m.q) + self.kd * (ref.qd - m.qd)
-        return torque / self.kt
+        torque = ref.q - m.q
+        torque *= self.kp
+        rate_term = ref.qd - m.qd
+        rate_term *= self.kd
+        torque += rate_term
+        torque /= self.kt
+        return torque
 
 
 @dataclass(frozen=True)
@@ -105,20 +111,34 @@ class AFCController:
     """Active Force Control of a set of arms (per-arm gains)."""
 
     def __init__(self, gains: list[AFCGains], kt: np.ndarray, inertia_diagonal: InertiaDiagonal) -> None:
-        self.kp = np.array([[g.kp] for g in gains])
-        self.kd = np.array([[g.kd] for g in gains])
-        self.c = np.array([[g.c] for g in gains])
-        self.kc = np.array([[g.kc] for g in gains])
-        self.feedforward = np.array([[1.0 if g.feedforward else 0.0] for g in gains])
+        # Gains are stored (n, 2), one column per joint: no broadcasting in the per-step arithmetic.
+        self.kp = np.array([[g.kp, g.kp] for g in gains])
+        self.kd = np.array([[g.kd, g.kd] for g in gains])
+        self.c = np.array([[g.c, g.c] for g in gains])
+        self.kc = np.array([[g.kc, g.kc] for g in gains])
+        self.feedforward = np.array([[1.0, 1.0] if g.feedforward else [0.0, 0.0] for g in gains])
+        self.any_feedforward = any(g.feedforward for g in gains)
         self.kt = kt
         self.inertia_diagonal = inertia_diagonal
 
     def terms(self, m: Measurement, ref: ReferenceSample, arms: np.ndarray) -> AFCTerms:
         """Ic = IN θ̈ref / Kt; Td* = Tq − IN θ̈ (measured); Ia = Kc Td* / Kt; I = Ic + Ia."""
-        qdd_ref = self.kp * (ref.q - m.q) + self.kd * (ref.qd - m.qd) + self.feedforward * ref.qdd
-        inertia = self.c * self.inertia_diagonal(m.q, arms)
-        disturbance_estimate = m.torque - inertia * m.qdd
-        current = (inertia * qdd_ref + self.kc * disturbance_estimate) / self.kt
+        # In-place steps in the order of the formulas (a few numpy calls per step; same numbers).
+        qdd_ref = ref.q - m.q
+        qdd_ref *= self.kp
+        scratch = ref.qd - m.qd
+        scratch *= self.kd
+        qdd_ref += scratch
+        if self.any_feedforward:
+            np.multiply(self.feedforward, ref.qdd, out=scratch)
+            qdd_ref += scratch
+        inertia = self.inertia_diagonal(m.q, arms) * self.c
+        np.multiply(inertia, m.qdd, out=scratch)
+        disturbance_estimate = m.torque - scratch
+        current = inertia * qdd_ref
+        np.multiply(self.kc, disturbance_estimate, out=scratch)
+        current += scratch
+        current /= self.kt
         return AFCTerms(inertia, disturbance_estimate, current)
 
     def currents(self, m: Measurement, ref: ReferenceSample, arms: np.ndarray) -> np.ndarray:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import secrets
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -30,18 +31,35 @@ def prepare_output_dir(path: Path) -> Path:
     return path
 
 
+def create_temporary(path: Path, what: str = "file") -> Path:
+    """A new empty file beside path, hidden and marked `.partial`, with the permissions umask allows.
+
+    what names the file in the OutputError raised when the folder cannot be written.
+    """
+    for _ in range(100):
+        temporary = path.parent / f".{path.name}.{secrets.token_hex(4)}.partial"
+        try:
+            os.close(os.open(temporary, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o666))
+            return temporary
+        except FileExistsError:
+            continue
+        except OSError as error:
+            raise OutputError(f"cannot write {what} '{path}': {error.strerror or error}") from None
+    raise OutputError(f"cannot write {what} '{path}': no free temporary name")
+
+
 def write_atomic(path: Path, write: Any, *, binary: bool = False) -> None:
     """Call write(file) on a temporary file beside path, then rename it to path.
 
     A failure or interruption leaves no file under the final name.
     """
-    descriptor, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".partial")
+    temporary = create_temporary(path)
     try:
-        with os.fdopen(descriptor, "wb" if binary else "w", encoding=None if binary else "utf-8") as file:
+        with open(temporary, "wb" if binary else "w", encoding=None if binary else "utf-8") as file:
             write(file)
         os.replace(temporary, path)
     except BaseException:
-        Path(temporary).unlink(missing_ok=True)
+        temporary.unlink(missing_ok=True)
         raise
 
 

@@ -20,12 +20,21 @@ from afc_mujoco.controllers import AFCController, AFCGains, Measurement, PDContr
 from afc_mujoco.disturbances import DisturbanceSet, Spring
 from afc_mujoco.inertia import MujocoInertiaDiagonal
 from afc_mujoco.kinematics import TwoLinkKinematics
-from afc_mujoco.metrics import ErrorAccumulator, TrackingMetrics, diverged_current, diverged_state
+from afc_mujoco.metrics import (
+    MAX_CURRENT_A,
+    MAX_JOINT_SPEED_RAD_S,
+    MAX_TRACK_ERROR_M,
+    ErrorAccumulator,
+    TrackingMetrics,
+    diverged_current,
+    diverged_state,
+)
 from afc_mujoco.model import ArmVariant, BatchModel, build_batch
 from afc_mujoco.path import JointReference, joint_reference
 from afc_mujoco.scenario import INTEGRATORS, Scenario
 
 ProgressCallback = Callable[[int], None]
+_max, _min = np.maximum.reduce, np.minimum.reduce  # whole-array max/min; NaN propagates
 
 
 @dataclass(frozen=True)
@@ -127,7 +136,14 @@ class BatchRun:
         )
 
     def run(self, progress: ProgressCallback | None = None) -> list[ScenarioResult]:
-        """Step the batch to the end; results in the order the scenarios were given."""
+        """Step the batch to the end; results in the order the scenarios were given.
+
+        The loop is written for throughput: every per-step array has a preallocated buffer, the
+        divergence rules run per arm only when a whole-batch bound (max and min of the batch) says
+        some arm may break them, and the track error is summed per block of steps. The results
+        are the same, bit for bit, as evaluating each rule and sum step by step. Without traces,
+        a batch whose arms have all diverged stops early.
+        """
         model, batch, ref = self.batch.model, self.batch, self.reference
         n, h, n_steps = batch.n_arms, self.settings.timestep_s, self.settings.n_steps
         data = mujoco.MjData(model)
@@ -136,7 +152,6 @@ class BatchRun:
         if not np.array_equal(batch.torque_sensor_adr.ravel(), np.arange(2 * n)):
             raise RuntimeError("torque sensors are not stored in arm order")
         sensor_torque = batch.reshape(data.sensordata)
-        force = data.xfrc_applied[batch.payload_body]  # copy, written back each step
         q[:] = ref.q[0]
         qd[:] = ref.qd[0]
         qfrc[:] = self.disturbances.joint_torque_nm  # constant: MuJoCo keeps it between steps
@@ -147,12 +162,15 @@ class BatchRun:
         last_qd = qd.copy()
         last_q = q.copy()
         frozen = np.zeros(n, dtype=bool)
+        any_frozen = False
         diverged_step = np.full(n, -1)
-        errors = ErrorAccumulator(n)
         recorder = _TraceRecorder(n, n_steps, self.controllers) if self.keep_traces else None
         if recorder:
             recorder.state(0, q, qd, np.zeros(n))
-        current = np.zeros((n, 2))
+        force = _EndPointForce(self.disturbances, data, batch.payload_body)
+        tracking = _TrackError(self.kinematics, n)
+        errors = _ErrorBlocks(n)
+        ref_end_point = ref.end_point[:, :, None]  # (T+1, 2, 1): broadcasts over the arms
         reported = 0
 
         for k in range(n_steps):
@@ -162,41 +180,47 @@ class BatchRun:
                 if recorder and isinstance(controller, AFCController):
                     terms = controller.terms(measured, sample, arms)
                     recorder.afc(k, arms, terms)
-                    current[arms] = terms.current
+                    ctrl[arms] = terms.current
                 else:
-                    current[arms] = controller.currents(measured, sample, arms)
-            current[frozen] = 0.0
-            bad = diverged_current(current) & ~frozen
-            if bad.any():
-                self._freeze(bad, k, data, q, qd, current, last_q, frozen, diverged_step)
-            ctrl[:] = current
-            if self.disturbances.has_force:
-                force[:, :2] = self.disturbances.end_point_force(k * h)
-                data.xfrc_applied[batch.payload_body] = force
-            last_q[:] = q
+                    ctrl[arms] = controller.currents(measured, sample, arms)
+            if any_frozen:
+                ctrl[frozen] = 0.0
+            if not (_max(ctrl, None) <= MAX_CURRENT_A and _min(ctrl, None) >= -MAX_CURRENT_A):  # NaN fails
+                bad = diverged_current(ctrl) & ~frozen
+                if bad.any():
+                    self._freeze(bad, k, data, q, qd, ctrl, last_q, frozen, diverged_step)
+                    any_frozen = True
+            if force.active:
+                force.apply(k * h)
+            np.copyto(last_q, q)
             mujoco.mj_step(model, data)
 
             np.subtract(qd, last_qd, out=qdd_measured)
             qdd_measured /= h
-            last_qd[:] = qd
-            torque_measured[:] = sensor_torque
-            tip = self.kinematics.end_point(q)
-            offset = tip - ref.end_point[k + 1]
-            error = np.sqrt(np.einsum("ij,ij->i", offset, offset))
-            bad = diverged_state(qd, q, error) & ~frozen
-            if bad.any():
-                self._freeze(bad, k + 1, data, q, qd, current, last_q, frozen, diverged_step)
-            error[frozen] = 0.0
-            errors.add(error)
+            np.copyto(last_qd, qd)
+            np.copyto(torque_measured, sensor_torque)
+            error = tracking(q, ref_end_point[k + 1], errors.row())
+            if any_frozen:
+                error[frozen] = 0.0
+            if not (_max(qd, None) <= MAX_JOINT_SPEED_RAD_S and _min(qd, None) >= -MAX_JOINT_SPEED_RAD_S
+                    and _max(error, None) <= MAX_TRACK_ERROR_M):  # NaN fails; q not finite makes error NaN
+                bad = diverged_state(qd, q, error) & ~frozen
+                if bad.any():
+                    self._freeze(bad, k + 1, data, q, qd, ctrl, last_q, frozen, diverged_step)
+                    any_frozen = True
+                    error[frozen] = 0.0
+                    if recorder is None and frozen.all():
+                        break  # every arm is stopped: the rest would only step arms at rest
+            errors.commit()
             if recorder:
-                recorder.inputs(k, current, torque_measured)
+                recorder.inputs(k, ctrl, torque_measured)
                 recorder.state(k + 1, q, qd, error)
             if progress is not None and (k + 1) % 1000 == 0:
                 progress(1000 * n)
                 reported += 1000 * n
         if progress is not None:
             progress(n_steps * n - reported)
-        return self._results(errors, diverged_step, recorder)
+        return self._results(errors.accumulator(), diverged_step, recorder)
 
     def _freeze(self, arms: np.ndarray, step: int, data: mujoco.MjData, q: np.ndarray, qd: np.ndarray,
                 current: np.ndarray, last_q: np.ndarray, frozen: np.ndarray, diverged_step: np.ndarray) -> None:
@@ -230,6 +254,116 @@ class BatchRun:
             results[original] = sorted_results[position]
         return [r for r in results if r is not None]
 
+
+class _EndPointForce:
+    """The harmonic end-point force, written each step straight into `xfrc_applied` of the payloads.
+
+    Same operations as `DisturbanceSet.end_point_force`, into a view of MuJoCo's array when the
+    payload bodies are evenly spaced (they are: one arm's bodies follow the other's).
+    """
+
+    def __init__(self, disturbances: DisturbanceSet, data: mujoco.MjData, payload_body: np.ndarray) -> None:
+        self.disturbances = disturbances
+        self.active = disturbances.has_force
+        self.data = data
+        self.payload_body = payload_body
+        self.phase = np.empty(len(payload_body))
+        first, n = int(payload_body[0]), len(payload_body)
+        stride = int(payload_body[1] - first) if n > 1 else 1
+        evenly = stride > 0 and np.array_equal(payload_body, first + stride * np.arange(n))
+        self.target = data.xfrc_applied[first::stride][:n, :2] if evenly else None  # (n, 2) view
+
+    def apply(self, t: float) -> None:
+        """Set the force of time t [s] (amplitudes of frozen arms are zero)."""
+        d = self.disturbances
+        np.multiply(d.force_frequency, t, out=self.phase)
+        np.sin(self.phase, out=self.phase)
+        if self.target is not None:
+            np.multiply(d.force_amplitude, self.phase[:, None], out=self.target)
+        else:
+            self.data.xfrc_applied[self.payload_body, :2] = d.force_amplitude * self.phase[:, None]
+
+
+class _TrackError:
+    """Track error |p_desired − p(q)| (n,) [m] of a batch, with p(q) as `TwoLinkKinematics.end_point`.
+
+    The same floating-point operations in the same order as the kinematics and the error formula,
+    so the same bits; arm-major (2, n) buffers keep every numpy call on contiguous memory.
+    """
+
+    def __init__(self, kinematics: TwoLinkKinematics, n: int) -> None:
+        self.angles = np.empty((2, n))  # rows: θ1, θ1 + θ2
+        self.trig = np.empty((2, 2, n))  # [0] = l·cos, [1] = l·sin; [:, 0] of θ1 (l1), [:, 1] of θ12 (l2)
+        self.offset = np.empty((2, n))  # end point, then its offset from the desired one, squared
+        self.lengths = np.array([kinematics.l1, kinematics.l2])[:, None]  # (2, 1)
+        self.base = np.array(kinematics.base, dtype=float)[:, None]  # (2, 1)
+
+    def __call__(self, q: np.ndarray, desired: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """Errors (n,) into out, for joint angles q (n, 2) and the desired end point (2, 1) [m]."""
+        angles, trig, offset = self.angles, self.trig, self.offset
+        np.copyto(angles[0], q[:, 0])
+        np.add(q[:, 0], q[:, 1], out=angles[1])
+        np.cos(angles, out=trig[0])
+        np.sin(angles, out=trig[1])
+        np.multiply(trig, self.lengths, out=trig)
+        np.add(self.base, trig[:, 0], out=offset)  # base + l1 (cos θ1, sin θ1)
+        np.add(offset, trig[:, 1], out=offset)  # + l2 (cos θ12, sin θ12): the end point
+        np.subtract(offset, desired, out=offset)
+        np.multiply(offset, offset, out=offset)
+        np.add(offset[0], offset[1], out=out)
+        return np.sqrt(out, out=out)
+
+
+class _ErrorBlocks:
+    """Track-error samples of n arms, written one row per step and summed per block of rows.
+
+    Row 0 of each block holds the running sum, and `np.add.reduce` over axis 0 of a C-ordered
+    (rows, >= 2 columns) array adds row after row, so the totals are those of adding each sample
+    as it comes (`ErrorAccumulator.add`), bit for bit, at a fraction of the calls per step.
+    """
+
+    ROWS = 128
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        width = max(n, 2)  # one column would make numpy sum along contiguous memory, pairwise
+        self.samples = np.zeros((self.ROWS + 1, width))  # row 0: the running sum
+        self.squares = np.zeros((self.ROWS + 1, width))  # row 0: the running sum of squares
+        self.maximum = np.zeros(width)
+        self.used = 0
+        self.count = 0
+
+    def row(self) -> np.ndarray:
+        """The (n,) buffer for this step's sample."""
+        return self.samples[self.used + 1, : self.n]
+
+    def commit(self) -> None:
+        """Count the row just written."""
+        self.used += 1
+        self.count += 1
+        if self.used == self.ROWS:
+            self._flush()
+
+    def _flush(self) -> None:
+        m = self.used
+        if m == 0:
+            return
+        rows = self.samples[1 : m + 1]
+        np.maximum(self.maximum, np.maximum.reduce(rows, axis=0), out=self.maximum)
+        np.multiply(rows, rows, out=self.squares[1 : m + 1])
+        for sums in (self.samples, self.squares):
+            sums[0] = np.add.reduce(sums[: m + 1], axis=0)
+        self.used = 0
+
+    def accumulator(self) -> ErrorAccumulator:
+        """The totals as an ErrorAccumulator."""
+        self._flush()
+        errors = ErrorAccumulator(self.n)
+        errors.total[:] = self.samples[0, : self.n]
+        errors.total_sq[:] = self.squares[0, : self.n]
+        errors.maximum[:] = self.maximum[: self.n]
+        errors.count = self.count
+        return errors
 
 def _variant(scenario: Scenario) -> ArmVariant:
     spring = next((d for d in scenario.disturbances if isinstance(d, Spring)), None)

@@ -1,0 +1,258 @@
+"""Where a sweep's batches run: this machine's cores, or a Dask cluster.
+
+A sweep is cut into batches (`plan_batches`): scenarios that share simulation settings and path,
+at most `batch_size` of them, stepped together in one MuJoCo model by `simulation.simulate`.
+A batch is the unit of work, of persistence and of distribution: an executor runs batches and
+hands each finished one back to the caller, in whatever order they finish. A scenario's result
+does not depend on which batch it is in (the arms of a batch are independent kinematic trees),
+so every executor gives the same numbers.
+
+| executor        | how                                                             |
+| --------------- | --------------------------------------------------------------- |
+| `LocalExecutor` | a pool of worker processes (one per core by default); workers=1 runs in this process |
+| `DaskExecutor`  | each batch is one task of a Dask `distributed` cluster: a local one it starts, or an existing scheduler's address (the optional extra `cluster`) |
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing
+import os
+import queue as queue_module
+import signal
+import uuid
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+from afc_mujoco.scenario import Scenario
+from afc_mujoco.simulation import ScenarioResult, simulate
+
+DEFAULT_BATCH_SIZE = 256  # arms per MuJoCo model: per-step Python costs are spread over many arms
+MIN_SPLIT_ARMS = 16  # a batch is split to feed idle workers only while its parts keep this many arms
+
+ProgressCallback = Callable[[int], None]
+ResultCallback = Callable[["Batch", list[ScenarioResult]], None]
+
+
+@dataclass(frozen=True)
+class Batch:
+    """Scenarios run together in one model: their indices in the sweep and the scenarios."""
+
+    batch_id: int
+    indices: tuple[int, ...]
+    scenarios: tuple[Scenario, ...]
+
+    @property
+    def arm_steps(self) -> int:
+        """Simulated arm-steps of the batch (scenarios x steps)."""
+        return sum(s.simulation.n_steps for s in self.scenarios)
+
+
+def plan_batches(scenarios: Sequence[Scenario], *, batch_size: int = DEFAULT_BATCH_SIZE,
+                 workers: int = 1) -> list[Batch]:
+    """Cut scenarios into batches, deterministically.
+
+    Scenarios with equal simulation settings and path form a group (groups in order of first
+    appearance, members in index order); each group is cut into equal contiguous parts of at
+    most batch_size. While there are fewer batches than workers, the group with the largest
+    parts is cut once more, as long as its parts keep MIN_SPLIT_ARMS arms.
+    """
+    if batch_size < 1:
+        raise ValueError("batch_size must be at least 1")
+    groups: dict[Any, list[int]] = {}
+    for index, scenario in enumerate(scenarios):
+        groups.setdefault((scenario.simulation, scenario.path), []).append(index)
+    members = list(groups.values())
+    parts = [math.ceil(len(m) / batch_size) for m in members]
+
+    def part_cost(g: int) -> float:
+        return len(members[g]) / parts[g] * scenarios[members[g][0]].simulation.n_steps
+
+    while sum(parts) < workers:
+        splittable = [g for g in range(len(members)) if len(members[g]) / (parts[g] + 1) >= MIN_SPLIT_ARMS]
+        if not splittable:
+            break
+        parts[max(splittable, key=part_cost)] += 1
+    batches = []
+    for group, count in zip(members, parts, strict=True):
+        size, extra = divmod(len(group), count)
+        start = 0
+        for part in range(count):
+            stop = start + size + (1 if part < extra else 0)
+            indices = tuple(group[start:stop])
+            batches.append(Batch(len(batches), indices, tuple(scenarios[i] for i in indices)))
+            start = stop
+    return batches
+
+
+def run_batch(batch: Batch, progress: ProgressCallback | None = None) -> list[ScenarioResult]:
+    """Simulate one batch (no traces); results in the batch's order."""
+    return simulate(list(batch.scenarios), progress=progress)
+
+
+def largest_first(batches: Sequence[Batch]) -> list[Batch]:
+    """Batches by decreasing arm-steps (ties by id): the longest start first, so workers end together."""
+    return sorted(batches, key=lambda b: (-b.arm_steps, b.batch_id))
+
+
+class Executor(Protocol):
+    """Runs batches; calls on_result(batch, results) in the calling thread as each one finishes."""
+
+    name: str
+    workers: int
+
+    def run(self, batches: Sequence[Batch], on_result: ResultCallback,
+            progress: ProgressCallback | None = None) -> None: ...
+
+
+# --- this machine ------------------------------------------------------------------------------
+
+_progress_queue: Any = None
+
+
+def _worker_start(progress_queue: Any) -> None:
+    """Pool worker set-up: Ctrl-C is the parent's to handle; progress goes back through a queue."""
+    global _progress_queue
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _progress_queue = progress_queue
+
+
+def _worker_run(batch: Batch) -> list[ScenarioResult]:
+    return run_batch(batch, progress=_progress_queue.put if _progress_queue is not None else None)
+
+
+class LocalExecutor:
+    """Batches on this machine: a pool of `workers` processes (spawned), or this process if 1."""
+
+    name = "local"
+
+    def __init__(self, workers: int | None = None) -> None:
+        self.workers = workers if workers is not None else (os.cpu_count() or 1)
+        if self.workers < 1:
+            raise ValueError("workers must be at least 1")
+
+    def run(self, batches: Sequence[Batch], on_result: ResultCallback,
+            progress: ProgressCallback | None = None) -> None:
+        ordered = largest_first(batches)
+        if self.workers == 1 or len(ordered) <= 1:
+            for batch in ordered:
+                on_result(batch, run_batch(batch, progress))
+            return
+        context = multiprocessing.get_context("spawn")  # no fork of a process with threads
+        progress_queue = context.Queue()
+        pool = context.Pool(min(self.workers, len(ordered)), initializer=_worker_start,
+                            initargs=(progress_queue,))
+        try:
+            pending = [(pool.apply_async(_worker_run, (batch,)), batch) for batch in ordered]
+            while pending:
+                try:
+                    steps = progress_queue.get(timeout=0.1)
+                    while True:
+                        if progress is not None:
+                            progress(steps)
+                        steps = progress_queue.get_nowait()
+                except queue_module.Empty:
+                    pass
+                finished = [(r, b) for r, b in pending if r.ready()]
+                for item in finished:
+                    pending.remove(item)
+                    on_result(item[1], item[0].get())
+            pool.close()
+            _drain(progress_queue, progress)
+        except BaseException:
+            pool.terminate()
+            raise
+        finally:
+            pool.join()
+            progress_queue.close()
+
+
+def _drain(progress_queue: Any, progress: ProgressCallback | None) -> None:
+    try:
+        while True:
+            steps = progress_queue.get(timeout=0.05)
+            if progress is not None:
+                progress(steps)
+    except queue_module.Empty:
+        pass
+
+
+# --- a Dask cluster -----------------------------------------------------------------------------
+
+
+class ClusterError(RuntimeError):
+    """The cluster extra is not installed, or its scheduler cannot be reached."""
+
+
+class DaskExecutor:
+    """Each batch is one task of a Dask distributed cluster.
+
+    address: a running scheduler (e.g. tcp://head:8786, whose workers have afc-mujoco installed),
+    contacted once here (within connect_timeout_s) so that a wrong address fails before the
+    sweep starts; workers then defaults to the cluster's total threads, which sets how finely
+    the sweep is cut. None starts a LocalCluster of `workers` single-threaded worker processes
+    on this machine, listening on the loopback address only, and closes it at the end.
+    Progress advances per finished batch.
+    """
+
+    name = "dask"
+
+    def __init__(self, address: str | None = None, workers: int | None = None, *,
+                 connect_timeout_s: float = 10.0) -> None:
+        try:
+            from distributed import Client
+        except ImportError:
+            raise ClusterError("the dask executor needs the extra 'cluster': pip install 'afc-mujoco[cluster]'") from None
+        self.address = address
+        if address is not None:
+            try:
+                with Client(address, timeout=connect_timeout_s) as client:
+                    threads = sum(client.nthreads().values())
+            except (OSError, TimeoutError) as error:
+                raise ClusterError(f"cannot reach the Dask scheduler '{address}': {error}") from None
+            workers = workers if workers is not None else max(threads, 1)
+        self.workers = workers if workers is not None else (os.cpu_count() or 1)
+        if self.workers < 1:
+            raise ValueError("workers must be at least 1")
+
+    def run(self, batches: Sequence[Batch], on_result: ResultCallback,
+            progress: ProgressCallback | None = None) -> None:
+        import logging
+
+        from distributed import Client, LocalCluster, as_completed
+
+        if not batches:
+            return
+        cluster = None
+        try:
+            if self.address is None:
+                cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1, processes=True,
+                                       host="127.0.0.1", dashboard_address=None,
+                                       silence_logs=logging.ERROR)
+                client = Client(cluster)
+            else:
+                client = Client(self.address, timeout=30)
+        except OSError as error:
+            if cluster is not None:
+                cluster.close()
+            raise ClusterError(f"cannot reach the Dask scheduler '{self.address}': {error}") from None
+        futures: dict[Any, Batch] = {}
+        try:
+            run = uuid.uuid4().hex[:12]  # task keys unique on a scheduler shared with other sweeps
+            futures = {client.submit(run_batch, batch, key=f"afc-mujoco-{run}-batch-{batch.batch_id}",
+                                     pure=False): batch for batch in largest_first(batches)}
+            for future in as_completed(list(futures)):
+                batch = futures[future]
+                results = future.result()
+                if progress is not None:
+                    progress(batch.arm_steps)
+                on_result(batch, results)
+        except BaseException:
+            client.cancel(list(futures))
+            raise
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+

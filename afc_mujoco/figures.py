@@ -1,0 +1,232 @@
+"""Figures for reports: the paper's Figs. 6-13 redrawn from a run's results.json and recording.rrd.
+
+Per disturbance, `path_{d}.png` draws the end point's path in the plane (desired, AFC, PD, with
+a zoomed inset where the paths part most) and `track_error_{d}.png` the track error over time,
+AFC against PD. `overview.png` puts them all on one page (paths above, errors below, one column
+per disturbance) and `table.md` is the table of mean, RMS and maximum errors against Table 1.
+
+Plotting needs matplotlib, the optional extra `plot` (`pip install 'afc-mujoco[plot]'`); it is
+imported only here and only when a figure is drawn, with the Agg renderer (no display needed).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from afc_mujoco.bench import record_rows
+from afc_mujoco.recording import CONTROLLER_COLORS, RECORDING_FILE, REFERENCE, RecordingContents, read_recording
+from afc_mujoco.results import OutputError, prepare_output_dir, write_atomic
+
+RESULTS_FILE = "results.json"
+TABLE_FILE = "table.md"
+DPI = 110
+
+
+class ReportError(ValueError):
+    """A report cannot be made from the given folder (missing files, a missing extra, a mismatch)."""
+
+
+@dataclass(frozen=True)
+class Case:
+    """One scenario of a run as the figures need it: the JSON record and its recorded series."""
+
+    record: dict[str, Any]
+    time_s: np.ndarray  # (k,)
+    error_mm: np.ndarray  # (k,)
+    desired_m: np.ndarray  # (k, 2)
+    actual_m: np.ndarray  # (k, 2)
+
+    @property
+    def controller(self) -> str:
+        return str(self.record["controller"])
+
+    @property
+    def column(self) -> str:
+        """The disturbance segment of the case's entity path."""
+        return str(self.record["disturbance"]).replace("+", "_")
+
+
+def write_report(results_dir: Path, out_dir: Path) -> list[Path]:
+    """Read results_dir/results.json and results_dir/recording.rrd; write the figures and table.md.
+
+    Raise ReportError when a file is missing, matplotlib is missing, or the recording is not the
+    one of results.json; OutputError when out_dir cannot be written.
+    """
+    figure_class = _matplotlib_figure()
+    cases = load_cases(results_dir)
+    out_dir = prepare_output_dir(out_dir)
+    columns = list(dict.fromkeys(c.column for c in cases))
+    written = []
+    for column in columns:
+        group = [c for c in cases if c.column == column]
+        fig = figure_class(figsize=(5.2, 5.0), layout="constrained")
+        draw_path(fig.add_subplot(), group)
+        written.append(_save(fig, out_dir / f"path_{column}.png"))
+        fig = figure_class(figsize=(6.4, 3.4), layout="constrained")
+        draw_error(fig.add_subplot(), group)
+        written.append(_save(fig, out_dir / f"track_error_{column}.png"))
+    fig = figure_class(figsize=(3.6 * len(columns) + 0.4, 6.8), layout="constrained")
+    axes = fig.subplots(2, len(columns), squeeze=False, height_ratios=[1.25, 1.0])
+    for i, column in enumerate(columns):
+        group = [c for c in cases if c.column == column]
+        draw_path(axes[0, i], group, inset=True, compact=True)
+        draw_error(axes[1, i], group, compact=True)
+    fig.suptitle("AFC vs PD: end-point path (top) and track error (bottom) per disturbance")
+    written.append(_save(fig, out_dir / "overview.png"))
+    table = markdown_table([c.record for c in cases])
+    write_atomic(out_dir / TABLE_FILE, lambda file: file.write(table))
+    written.append(out_dir / TABLE_FILE)
+    return written
+
+
+def load_cases(results_dir: Path) -> list[Case]:
+    """The cases of results.json with their series from recording.rrd, checked to belong together."""
+    results_path, recording_path = results_dir / RESULTS_FILE, results_dir / RECORDING_FILE
+    for path in (results_path, recording_path):
+        if not path.is_file():
+            hint = " (run `afc-mujoco bench` without --no-record)" if path == recording_path else ""
+            raise ReportError(f"no {path.name} in '{results_dir}'{hint}")
+    try:
+        records = json.loads(results_path.read_text(encoding="utf-8"))["cases"]
+    except (OSError, ValueError, KeyError, TypeError) as error:
+        raise ReportError(f"cannot read '{results_path}': {error}") from None
+    try:
+        recording = read_recording(recording_path)
+    except OutputError as error:
+        raise ReportError(str(error)) from None
+    return [_case(record, recording, recording_path) for record in records]
+
+
+def _case(record: dict[str, Any], recording: RecordingContents, path: Path) -> Case:
+    root = f"/{record['controller']}/{str(record['disturbance']).replace('+', '_')}"
+    info = recording.info.get(root)
+    stale = ReportError(f"'{path}' does not hold the run of {RESULTS_FILE} ({root} differs or is missing)")
+    if info is None or json.loads(info.get("parameters_json", "null")) != record["parameters"]:
+        raise stale
+    if info.get("mean_error_m") != record["mean_error_m"]:
+        raise stale
+    series = recording.series.get(f"{root}/track_error_mm")
+    desired, actual = recording.paths_m.get(f"{REFERENCE}/plane/desired"), recording.paths_m.get(f"{root}/plane/actual")
+    if series is None or desired is None or actual is None:
+        raise stale
+    return Case(record=record, time_s=series.time_s, error_mm=series.values[:, 0], desired_m=desired,
+                actual_m=actual)
+
+
+# --- drawing ---------------------------------------------------------------------------------------
+
+def _color(controller: str) -> tuple[float, float, float]:
+    r, g, b = CONTROLLER_COLORS.get(controller, (0, 0, 0))
+    return (r / 255, g / 255, b / 255)
+
+
+def _label(case: Case) -> str:
+    mean = case.record["mean_error_m"]
+    verdict = f"mean {mean * 1e3:.3f} mm" if mean is not None else f"unstable at {case.record['diverged_at_s']} s"
+    return f"{case.controller.upper()} ({verdict})"
+
+
+def disturbance_title(record: dict[str, Any]) -> str:
+    """A readable name of a case's disturbances, with their parameters."""
+    parts = []
+    for kind, p in sorted(record["parameters"]["disturbances"].items()):
+        if kind == "torque":
+            t1, t2 = p["torque_nm"]
+            parts.append(f"Td = {t1:g} N·m" if t1 == t2 else f"Td = ({t1:g}, {t2:g}) N·m")
+        elif kind == "harmonic":
+            parts.append(f"F = {p['amplitude_n']:g} sin {p['frequency_rad_s']:g}t N")
+        elif kind == "spring":
+            parts.append(f"spring k = {p['stiffness_n_per_m']:g} N/m")
+        else:
+            parts.append(kind)
+    return ", ".join(parts) or "no disturbance"
+
+
+def draw_path(ax: Any, cases: list[Case], *, inset: bool = True, compact: bool = False) -> None:
+    """Desired and actual end-point paths in the plane [m], with a zoom where they part most."""
+    desired = cases[0].desired_m
+    ax.plot(desired[:, 0], desired[:, 1], color="0.55", lw=4.0, alpha=0.45, label="desired",
+            solid_capstyle="round")
+    for case in cases:
+        ax.plot(case.actual_m[:, 0], case.actual_m[:, 1], color=_color(case.controller), lw=1.0,
+                label=_label(case))
+    ax.set_aspect("equal", adjustable="box")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(f"path: {disturbance_title(cases[0].record)}", fontsize=10 if compact else 11)
+    ax.legend(loc="upper center", fontsize=7 if compact else 8, framealpha=0.9)
+    ax.grid(alpha=0.3)
+    centre = 0.5 * (desired.min(axis=0) + desired.max(axis=0))
+    radius = 0.5 * float(np.max(desired.max(axis=0) - desired.min(axis=0)))
+    span = 1.35 * radius
+    ax.set_xlim(centre[0] - span, centre[0] + span)
+    ax.set_ylim(centre[1] - span, centre[1] + 2.0 * radius)  # room for the legend above the path
+    if inset:
+        _zoom(ax, cases, compact=compact)
+
+
+def _zoom(ax: Any, cases: list[Case], *, compact: bool) -> None:
+    """An inset around the sample where some actual path is farthest from the desired one."""
+    worst, index = 0.0, 0
+    for case in cases:
+        n = min(len(case.actual_m), len(case.desired_m))
+        distance = np.linalg.norm(case.actual_m[:n] - case.desired_m[:n], axis=1)
+        if distance.size and float(distance.max()) > worst:
+            worst, index = float(distance.max()), int(distance.argmax())
+    half = max(1.5 * worst, 5e-4)  # [m]
+    cx, cy = cases[0].desired_m[index]
+    box = ax.inset_axes([0.3, 0.2, 0.4, 0.4])
+    desired = cases[0].desired_m
+    box.plot(desired[:, 0], desired[:, 1], color="0.55", lw=5.0, alpha=0.45)
+    for case in cases:
+        box.plot(case.actual_m[:, 0], case.actual_m[:, 1], color=_color(case.controller), lw=1.2)
+    box.set_xlim(cx - half, cx + half)
+    box.set_ylim(cy - half, cy + half)
+    box.set_aspect("equal")
+    box.tick_params(labelsize=6, length=2)
+    box.locator_params(nbins=3)
+    box.set_title(f"zoom: {2 * half * 1e3:.1f} mm wide", fontsize=6 if compact else 7, pad=2)
+    ax.indicate_inset_zoom(box, edgecolor="0.3")
+
+
+def draw_error(ax: Any, cases: list[Case], *, compact: bool = False) -> None:
+    """Track error over time [mm], AFC against PD."""
+    for case in cases:
+        ax.plot(case.time_s, case.error_mm, color=_color(case.controller), lw=0.9, label=_label(case))
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("track error [mm]")
+    ax.set_title(f"track error: {disturbance_title(cases[0].record)}", fontsize=10 if compact else 11)
+    ax.set_xlim(float(cases[0].time_s[0]), float(cases[0].time_s[-1]))
+    ax.set_ylim(bottom=0.0)
+    ax.legend(loc="upper right", fontsize=7 if compact else 8, framealpha=0.9)
+    ax.grid(alpha=0.3)
+
+
+def markdown_table(records: list[dict[str, Any]]) -> str:
+    """The run's table (as `bench` prints it) in Markdown."""
+    rows = record_rows(records)
+    header = list(rows[0])
+    right = [column not in ("controller", "disturbance", "verdict") for column in header]
+    lines = ["| " + " | ".join(header) + " |",
+             "|" + "|".join("---:" if r else "---" for r in right) + "|"]
+    lines += ["| " + " | ".join(row.values()) + " |" for row in rows]
+    return "\n".join(lines) + "\n"
+
+
+def _save(fig: Any, path: Path) -> Path:
+    write_atomic(path, lambda file: fig.savefig(file, format="png", dpi=DPI), binary=True)
+    return path
+
+
+def _matplotlib_figure() -> Any:
+    """matplotlib's Figure class (drawn with Agg, no pyplot), or a one-line ReportError."""
+    try:
+        from matplotlib.figure import Figure
+    except ImportError:
+        raise ReportError("figures need matplotlib: pip install 'afc-mujoco[plot]'") from None
+    return Figure

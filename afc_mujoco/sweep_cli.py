@@ -1,0 +1,109 @@
+"""The `afc-mujoco sweep` command: parses options and calls `sweep_run.run_sweep`."""
+
+from __future__ import annotations
+
+import os
+import sys
+from enum import Enum
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.markup import escape
+from rich.table import Table
+
+from afc_mujoco.executors import DEFAULT_BATCH_SIZE, DaskExecutor, LocalExecutor
+from afc_mujoco.sweep import SweepError, build_spec, parameter_table
+from afc_mujoco.sweep_run import PlainProgress, RichProgress, SweepInterrupted, SweepProgress, run_sweep
+
+
+class ExecutorName(str, Enum):
+    local = "local"
+    dask = "dask"
+
+
+class InertiaModelName(str, Enum):
+    plant = "plant"
+    nominal = "nominal"
+
+
+_WORKERS = os.cpu_count() or 1
+
+
+def sweep(
+    spec_file: Annotated[Path | None, typer.Argument(
+        help="TOML sweep file: a grid table (or several) of parameters, an optional figures table.",
+        show_default=False)] = None,
+    param: Annotated[list[str] | None, typer.Option(
+        "--param", "-p", help="NAME=VALUES, repeatable: a value, a list a,b,c, or a range start:stop:count "
+        "(start:stop:count:log for geometric). Crossed into a grid; see --list-parameters.")] = None,
+    inertia_model: Annotated[InertiaModelName | None, typer.Option(
+        "--inertia-model", help="AFC's H: plant (the simulated arm, the paper's assumption) or nominal "
+        "(the MJCF's arm: payload_mass_kg then changes the plant only). Same as -p inertia_model=...",
+        show_default=False)] = None,
+    out: Annotated[Path, typer.Option("--out", help="Folder for plan.json, batches/, results.csv/.json, "
+                                       "timings.json and figures/.")] = Path("results/sweep"),
+    workers: Annotated[int, typer.Option("--workers", min=1, help="Worker processes (local) or "
+                                          "workers of the local Dask cluster.")] = _WORKERS,
+    batch_size: Annotated[int, typer.Option("--batch-size", min=1, help="At most this many scenarios "
+                                             "per MuJoCo model.")] = DEFAULT_BATCH_SIZE,
+    executor: Annotated[ExecutorName, typer.Option(
+        "--executor", help="local: a process pool on this machine; dask: Dask distributed tasks "
+        "(extra 'cluster').")] = ExecutorName.local,
+    scheduler: Annotated[str | None, typer.Option(
+        "--scheduler", help="Address of a running Dask scheduler (implies --executor dask); without it "
+        "dask starts a local cluster.", show_default=False)] = None,
+    resume: Annotated[bool, typer.Option("--resume", help="Finish the interrupted sweep in --out: run only "
+                                          "its missing batches.")] = False,
+    overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace a sweep already in --out.")] = False,
+    heatmap: Annotated[list[str] | None, typer.Option(
+        "--heatmap", help="X,Y: heat map of mean track error over two swept parameters (repeatable).")] = None,
+    line: Annotated[list[str] | None, typer.Option(
+        "--line", help="X: line plot of mean track error over one swept parameter (repeatable).")] = None,
+    figures: Annotated[bool, typer.Option("--figures/--no-figures", help="Draw figures (extra 'plot').")] = True,
+    list_parameters: Annotated[bool, typer.Option(
+        "--list-parameters", help="Print the parameters a sweep can vary, and exit.")] = False,
+) -> None:
+    """Run a grid of scenarios in batches on all cores (or a Dask cluster); write results and figures."""
+    console = Console(width=110) if not sys.stdout.isatty() else Console()
+    if list_parameters:
+        _print_parameters(console)
+        return
+    given = spec_file is not None or bool(param) or inertia_model is not None
+    if not given and not resume:
+        raise SweepError("nothing to sweep: give a TOML file and/or -p NAME=VALUES (see --list-parameters)")
+    fixed = {"inertia_model": inertia_model.value} if inertia_model is not None else None
+    spec = build_spec(spec_file, param or (), heatmaps=heatmap or (), lines=line or (), fixed=fixed) \
+        if given or not resume else None
+    wanted = build_spec(heatmaps=heatmap or (), lines=line or ()).figures if (heatmap or line) else None
+    runner = DaskExecutor(scheduler, workers) if executor is ExecutorName.dask or scheduler else LocalExecutor(workers)
+    progress: SweepProgress = RichProgress() if sys.stderr.isatty() else PlainProgress(sys.stderr)
+    try:
+        outcome = run_sweep(spec, out, executor=runner, batch_size=batch_size, resume=resume, overwrite=overwrite,
+                            progress=progress, draw=figures, figures=spec.figures if spec else wanted)
+    except SweepInterrupted as stop:
+        print(f"afc-mujoco: {stop}", file=sys.stderr)
+        raise typer.Exit(code=130) from None
+    unstable = outcome.scenarios_done - outcome.scenarios_stable
+    say = lambda text: console.print(text, soft_wrap=True, highlight=False, markup=False)  # noqa: E731
+    say(f"wrote {outcome.out / 'results.csv'} and results.json: {outcome.scenarios_total} scenarios, "
+        f"{outcome.scenarios_stable} stable, {unstable} unstable")
+    for path in outcome.figures:
+        say(f"wrote {path}")
+    if outcome.figure_note:
+        say(f"no figures: {outcome.figure_note}")
+    rate = outcome.arm_steps_run / outcome.wall_time_s / 1e6 if outcome.wall_time_s > 0 else 0.0
+    plural = "s" if runner.workers != 1 else ""
+    say(f"ran {outcome.batches_run} of {outcome.batches_total} batches in {outcome.wall_time_s:.1f} s wall "
+        f"({rate:.2f} M arm-steps/s, {runner.name} executor, {runner.workers} worker{plural})")
+
+
+def _print_parameters(console: Console) -> None:
+    table = Table(title=escape("Sweep parameters (-p NAME=VALUES, or keys of a TOML [grid])"))
+    for column in ("name", "default", "applies to", "meaning"):
+        table.add_column(column, overflow="fold")
+    for row in parameter_table():
+        table.add_row(*(escape(v) for v in row.values()))  # units such as [s] are not markup
+    console.print(table)
+

@@ -1,0 +1,223 @@
+"""Figures of a sweep, drawn from its results.json: heat maps over two parameters, line plots over one.
+
+- Heat map (X, Y): mean track error [mm] on a log colour scale, one cell per (X, Y) pair; cells
+  whose scenario was unstable are grey and cross-hatched, cells with no scenario are blank. One
+  panel per combination of the other swept parameters (e.g. one per disturbance).
+- Line plot (X): mean track error [mm] against X, log scale, one line per combination of the
+  other swept parameters (e.g. per controller and disturbance); an unstable scenario breaks its
+  line and is marked with a cross on the top edge.
+
+With no figure asked for, a sweep draws a heat map of its first two numeric swept parameters,
+or a line plot of its only one. Needs matplotlib, the optional extra `plot`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from afc_mujoco.results import prepare_output_dir
+from afc_mujoco.sweep import PARAMETERS, FigureSpec, format_value
+
+MAX_PANELS = 16
+MAX_LINES = 12
+
+
+class FigureError(Exception):
+    """A figure cannot be drawn (matplotlib missing, or the parameters do not make one)."""
+
+
+def _figure_class() -> Any:
+    try:
+        from matplotlib.figure import Figure
+    except ImportError:
+        raise FigureError("figures need matplotlib: pip install 'afc-mujoco[plot]'") from None
+    return Figure
+
+
+def load_rows(results_json: Path) -> tuple[list[dict[str, Any]], list[str]]:
+    """(rows, swept parameter names) of a sweep's results.json; a row is a scenario's parameters
+    plus stable and mean_error_m."""
+    data = json.loads(Path(results_json).read_text(encoding="utf-8"))
+    rows = [{**r["sweep"], "stable": r["stable"], "mean_error_m": r["mean_error_m"]} for r in data["scenarios"]]
+    return rows, list(data["swept"])
+
+
+def default_figures(rows: Sequence[dict[str, Any]], swept: Sequence[str]) -> FigureSpec:
+    """A heat map of the first two numeric swept parameters, or a line plot of the only one."""
+    numeric = [name for name in swept if PARAMETERS[name].numeric]
+    if len(numeric) >= 2:
+        return FigureSpec(heatmaps=((numeric[0], numeric[1]),))
+    if len(numeric) == 1:
+        return FigureSpec(lines=(numeric[0],))
+    return FigureSpec()
+
+
+def draw_sweep_figures(results_json: Path, spec: FigureSpec, out_dir: Path) -> list[Path]:
+    """Draw the figures of spec (or the default ones) from results.json into out_dir; their paths."""
+    rows, swept = load_rows(results_json)
+    if not spec.heatmaps and not spec.lines:
+        spec = default_figures(rows, swept)
+    if not spec.heatmaps and not spec.lines:
+        return []
+    figure_class = _figure_class()
+    out_dir = prepare_output_dir(out_dir)
+    written = []
+    for x, y in spec.heatmaps:
+        written.append(heatmap(figure_class, rows, swept, x, y, out_dir / f"heatmap_{x}_{y}.png"))
+    for x in spec.lines:
+        written.append(line_plot(figure_class, rows, swept, x, out_dir / f"line_{x}.png"))
+    return written
+
+
+def _axis_values(rows: Sequence[dict[str, Any]], name: str) -> list[Any]:
+    values = list(dict.fromkeys(r[name] for r in rows if r[name] is not None))
+    return sorted(values) if PARAMETERS[name].numeric else values
+
+
+def _facets(rows: Sequence[dict[str, Any]], names: Sequence[str]) -> list[tuple[Any, ...]]:
+    return list(dict.fromkeys(tuple(r[n] for n in names) for r in rows))
+
+
+def _facet_label(names: Sequence[str], values: Sequence[Any]) -> str:
+    return ", ".join(f"{n} = {format_value(v) or '-'}" for n, v in zip(names, values, strict=True)) or "all"
+
+
+def _tick(value: Any) -> str:
+    return f"{value:g}" if isinstance(value, float) else format_value(value)
+
+
+def _thinned(count: int, most: int = 12) -> list[int]:
+    """Indices of the tick labels to show: every k-th so that at most `most` remain."""
+    step = max(1, math.ceil(count / most))
+    return list(range(0, count, step))
+
+
+def _log_ticks(low: float, high: float) -> list[float]:
+    """Round ticks (1, 2, 5 x 10^k, or every digit when the range is short) within [low, high]."""
+    for digits in ((1, 2, 5), (1, 2, 3, 4, 5, 6, 7, 8, 9)):
+        ticks = [d * 10.0**k for k in range(math.floor(math.log10(low)) - 1, math.ceil(math.log10(high)) + 1)
+                 for d in digits]
+        inside = [t for t in ticks if low <= t <= high]
+        if len(inside) >= 3:
+            return inside
+    from matplotlib.ticker import MaxNLocator
+
+    return [float(t) for t in MaxNLocator(5).tick_values(low, high) if low <= t <= high]
+
+
+def _save(fig: Any, path: Path) -> Path:
+    fig.savefig(path, dpi=130, metadata={"Software": None})
+    return path
+
+
+def heatmap(figure_class: Any, rows: Sequence[dict[str, Any]], swept: Sequence[str], x: str, y: str,
+            path: Path) -> Path:
+    """One heat map of mean track error over (x, y), a panel per combination of the other swept parameters."""
+    import numpy as np
+    from matplotlib.colors import LogNorm
+    from matplotlib.patches import Patch, Rectangle
+    from matplotlib.ticker import FuncFormatter
+
+    if x == y:
+        raise FigureError(f"a heat map needs two different parameters, got '{x}' twice")
+    for name in (x, y):
+        if name not in swept:
+            raise FigureError(f"heat map: '{name}' is not swept (swept: {', '.join(swept) or 'nothing'})")
+    others = [n for n in swept if n not in (x, y)]
+    rows = [r for r in rows if r[x] is not None and r[y] is not None]
+    facets = _facets(rows, others)
+    if len(facets) > MAX_PANELS:
+        raise FigureError(f"heat map {x} x {y} would need {len(facets)} panels (one per value of "
+                          f"{', '.join(others)}); fix some of them or draw another pair")
+    xs, ys = _axis_values(rows, x), _axis_values(rows, y)
+    grids = []
+    for facet in facets:
+        value = np.full((len(ys), len(xs)), np.nan)
+        unstable = np.zeros((len(ys), len(xs)), dtype=bool)
+        for r in rows:
+            if tuple(r[n] for n in others) != facet:
+                continue
+            i, j = ys.index(r[y]), xs.index(r[x])
+            if r["stable"]:
+                value[i, j] = r["mean_error_m"] * 1e3
+            else:
+                unstable[i, j] = True
+        grids.append((value, unstable))
+    finite = np.concatenate([v[np.isfinite(v)] for v, _ in grids]) if grids else np.array([])
+    positive = finite[finite > 0]
+    norm = LogNorm(vmin=positive.min(), vmax=max(positive.max(), positive.min() * 1.0001)) if positive.size else None
+    columns = math.ceil(math.sqrt(len(facets)))
+    rows_n = math.ceil(len(facets) / columns)
+    fig = figure_class(figsize=(0.5 + 4.6 * columns, 0.9 + 3.6 * rows_n), layout="constrained")
+    axes = fig.subplots(rows_n, columns, squeeze=False)
+    mesh = None
+    for k, (facet, (value, unstable)) in enumerate(zip(facets, grids, strict=True)):
+        ax = axes[k // columns][k % columns]
+        mesh = ax.pcolormesh(np.arange(len(xs) + 1), np.arange(len(ys) + 1), np.ma.masked_invalid(value),
+                             norm=norm, cmap="viridis", shading="flat")
+        for i, j in zip(*np.nonzero(unstable), strict=True):
+            ax.add_patch(Rectangle((j, i), 1, 1, facecolor="0.82", edgecolor="0.45", hatch="xx", lw=0.0))
+        xk, yk = _thinned(len(xs)), _thinned(len(ys))
+        ax.set_xticks(np.array(xk) + 0.5, [_tick(xs[i]) for i in xk], rotation=90 if len(xk) > 8 else 0, fontsize=8)
+        ax.set_yticks(np.array(yk) + 0.5, [_tick(ys[i]) for i in yk], fontsize=8)
+        ax.set_xlabel(x)
+        ax.set_ylabel(y)
+        ax.set_title(_facet_label(others, facet), fontsize=10)
+    for k in range(len(facets), rows_n * columns):
+        axes[k // columns][k % columns].set_visible(False)
+    if mesh is not None and norm is not None:
+        bar = fig.colorbar(mesh, ax=axes, label="mean track error [mm]", shrink=0.85)
+        bar.set_ticks(_log_ticks(norm.vmin, norm.vmax))
+        bar.ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:.3g}"))
+        bar.ax.yaxis.set_minor_formatter(FuncFormatter(lambda v, _: ""))
+    fig.legend(handles=[Patch(facecolor="0.82", edgecolor="0.45", hatch="xx", label="unstable")],
+               loc="outside lower center", frameon=False, fontsize=9)
+    return _save(fig, path)
+
+
+def line_plot(figure_class: Any, rows: Sequence[dict[str, Any]], swept: Sequence[str], x: str, path: Path) -> Path:
+    """Mean track error against x, one line per combination of the other swept parameters."""
+    if x not in swept:
+        raise FigureError(f"line plot: '{x}' is not swept (swept: {', '.join(swept) or 'nothing'})")
+    if not PARAMETERS[x].numeric:
+        raise FigureError(f"line plot: '{x}' is not numeric; use it in a heat map instead")
+    from matplotlib.ticker import FuncFormatter, LogLocator
+
+    others = [n for n in swept if n != x]
+    rows = [r for r in rows if r[x] is not None]
+    series = _facets(rows, others)
+    if len(series) > MAX_LINES:
+        raise FigureError(f"line plot of {x} would need {len(series)} lines (one per value of "
+                          f"{', '.join(others)}); fix some of them")
+    fig = figure_class(figsize=(7.0, 4.2), layout="constrained")
+    ax = fig.subplots()
+    colors = [f"C{i % 10}" for i in range(len(series))]
+    crosses = []
+    for facet, color in zip(series, colors, strict=True):
+        members = sorted((r for r in rows if tuple(r[n] for n in others) == facet), key=lambda r: r[x])
+        xs = [r[x] for r in members]
+        ys = [r["mean_error_m"] * 1e3 if r["stable"] else math.nan for r in members]
+        ax.plot(xs, ys, marker="o", ms=3, lw=1.2, color=color, label=_facet_label(others, facet))
+        crosses.append(([r[x] for r in members if not r["stable"]], color))
+    ax.set_yscale("log")
+    ax.set_xlabel(x)
+    ax.set_ylabel("mean track error [mm]")
+    ax.yaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
+    ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+    ax.yaxis.set_minor_formatter(FuncFormatter(lambda v, _: ""))
+    low, high = ax.get_ylim()
+    step = (high / low) ** 0.035 if high > low > 0 else 1.1
+    first = True
+    for row, (xs_bad, color) in enumerate(crosses):  # a row of crosses per line, above the data
+        if xs_bad:
+            ax.plot(xs_bad, [high * step ** (row + 1)] * len(xs_bad), ls="none", marker="x", ms=6, mew=1.5,
+                    color=color, label="unstable" if first else None)
+            first = False
+    ax.set_ylim(low, high * step ** (len(crosses) + 1.5) if not first else high)
+    ax.grid(True, which="both", lw=0.3, alpha=0.5)
+    ax.legend(fontsize=8, frameon=False, loc="best")
+    return _save(fig, path)

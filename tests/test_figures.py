@@ -1,0 +1,144 @@
+"""`afc-mujoco report`: the paper's figures and the Markdown table, drawn from results.json and the
+recording of the same run, and clear one-line errors when they are missing or do not belong together."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from afc_mujoco import figures
+from afc_mujoco.bench import bench_scenarios, run_scenarios, table_rows
+from afc_mujoco.cli import app, main
+from afc_mujoco.controllers import AFCGains, PDGains
+from afc_mujoco.results import case_record
+from afc_mujoco.scenario import SimulationSettings
+
+pytest.importorskip("matplotlib", reason="the plot extra is not installed")
+from matplotlib.image import imread  # noqa: E402
+
+DISTURBANCES = ("none", "torque", "spring", "harmonic")
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture(scope="module")
+def bench_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("bench")
+    result = CliRunner().invoke(app, ["bench", "--duration", "1.0", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    return out
+
+
+@pytest.fixture(scope="module")
+def report_dir(bench_dir: Path) -> Path:
+    result = CliRunner().invoke(app, ["report", str(bench_dir)])
+    assert result.exit_code == 0, result.output
+    return bench_dir / "figures"
+
+
+def _report(monkeypatch, capsys, *args: str) -> tuple[int, str]:
+    monkeypatch.setattr(sys, "argv", ["afc-mujoco", "report", *args])
+    with pytest.raises(SystemExit) as exit_info:
+        main()
+    return exit_info.value.code, capsys.readouterr().err
+
+
+def test_report_writes_the_papers_figures_and_the_table(report_dir: Path) -> None:
+    expected = {f"{kind}_{d}.png" for kind in ("path", "track_error") for d in DISTURBANCES}
+    assert {p.name for p in report_dir.iterdir()} == expected | {"overview.png", "table.md"}
+    for name in expected | {"overview.png"}:
+        data = (report_dir / name).read_bytes()
+        assert data.startswith(PNG)
+        image = imread(report_dir / name)
+        assert image.shape[0] > 300 and image.shape[1] > 500 and image.std() > 0.05  # drawn, not blank
+    assert imread(report_dir / "overview.png").shape[1] > 1.8 * imread(report_dir / "overview.png").shape[0]
+
+
+def test_table_is_the_printed_table_of_results_json(bench_dir: Path, report_dir: Path) -> None:
+    lines = (report_dir / "table.md").read_text().splitlines()
+    assert lines[0] == ("| controller | disturbance | mean (mm) | paper (mm) | ours/paper | rms (mm) | max (mm) "
+                        "| verdict |")
+    assert lines[1] == "|---|---|---:|---:|---:|---:|---:|---|"
+    records = json.loads((bench_dir / "results.json").read_text())["cases"]
+    assert len(lines) == 2 + len(records)
+    for line, record in zip(lines[2:], records, strict=True):
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        assert cells[:2] == [record["controller"], record["disturbance"]]
+        assert cells[2] == f"{record['mean_error_m'] * 1e3:.4f}"
+        assert cells[-1] == "stable"
+
+
+def test_markdown_rows_equal_the_rows_bench_prints() -> None:
+    settings = SimulationSettings(duration_s=0.05)
+    report = run_scenarios(bench_scenarios(AFCGains(c=1.6), PDGains(), settings))  # c = 1.6: AFC diverges
+    records = [case_record(r) for r in report.results]
+    assert any(not r["stable"] for r in records)
+    rows = [dict(zip(table_rows(report)[0], cells, strict=True))
+            for cells in (line.strip("|").split(" | ") for line in figures.markdown_table(records).splitlines()[2:])]
+    assert [{k: v.strip() for k, v in row.items()} for row in rows] == table_rows(report)
+
+
+def test_figures_are_drawn_from_the_recording_of_the_run(bench_dir: Path) -> None:
+    cases = figures.load_cases(bench_dir)
+    records = json.loads((bench_dir / "results.json").read_text())["cases"]
+    assert [c.record for c in cases] == records
+    for case in cases:
+        assert case.error_mm[1:].mean() * 1e-3 == pytest.approx(case.record["mean_error_m"], rel=1e-12)
+        assert case.time_s[0] == 0.0 and case.time_s[-1] == pytest.approx(1.0)
+        assert np.abs(np.linalg.norm(case.desired_m - (0.25, 0.1), axis=1) - 0.1).max() < 1e-6
+
+
+def test_report_is_deterministic(bench_dir: Path, report_dir: Path, tmp_path: Path) -> None:
+    assert CliRunner().invoke(app, ["report", str(bench_dir), "--to", str(tmp_path)]).exit_code == 0
+    for path in report_dir.iterdir():
+        assert (tmp_path / path.name).read_bytes() == path.read_bytes(), path.name
+
+
+def test_report_without_a_recording_is_a_one_line_error(bench_dir, tmp_path, monkeypatch, capsys) -> None:
+    shutil.copy(bench_dir / "results.json", tmp_path / "results.json")
+    code, err = _report(monkeypatch, capsys, str(tmp_path))
+    assert code == 2 and err.count("\n") == 1
+    assert err == f"afc-mujoco: error: no recording.rrd in '{tmp_path}' (run `afc-mujoco bench` without --no-record)\n"
+    assert not (tmp_path / "figures").exists()
+
+
+def test_report_refuses_a_recording_of_another_run(bench_dir, tmp_path, monkeypatch, capsys) -> None:
+    shutil.copy(bench_dir / "recording.rrd", tmp_path / "recording.rrd")
+    results = json.loads((bench_dir / "results.json").read_text())
+    results["cases"][2]["parameters"]["gains"]["c"] = 0.6
+    (tmp_path / "results.json").write_text(json.dumps(results))
+    code, err = _report(monkeypatch, capsys, str(tmp_path))
+    assert code == 2 and err.count("\n") == 1 and "does not hold the run of results.json" in err
+
+
+@pytest.mark.parametrize("cut", [1000, -10])
+def test_report_of_a_truncated_recording_is_a_one_line_error(bench_dir, tmp_path, monkeypatch, capsys, cut) -> None:
+    shutil.copy(bench_dir / "results.json", tmp_path / "results.json")
+    (tmp_path / "recording.rrd").write_bytes((bench_dir / "recording.rrd").read_bytes()[:cut])
+    code, err = _report(monkeypatch, capsys, str(tmp_path))
+    assert code == 2 and err.count("\n") == 1 and err.startswith("afc-mujoco: error: ")
+    assert "cannot read recording" in err or "is incomplete" in err
+
+
+def test_missing_matplotlib_is_a_one_line_error(bench_dir, tmp_path, monkeypatch, capsys) -> None:
+    monkeypatch.setitem(sys.modules, "matplotlib.figure", None)  # import now raises ImportError
+    code, err = _report(monkeypatch, capsys, str(bench_dir), "--to", str(tmp_path / "figures"))
+    assert code == 2
+    assert err == "afc-mujoco: error: figures need matplotlib: pip install 'afc-mujoco[plot]'\n"
+    assert not (tmp_path / "figures").exists()
+
+
+def test_report_of_a_single_run_with_combined_disturbances(tmp_path: Path) -> None:
+    args = ["run", "--controller", "afc", "--disturbance", "spring", "--disturbance", "harmonic",
+            "--duration", "0.2", "--out", str(tmp_path)]
+    assert CliRunner().invoke(app, args).exit_code == 0
+    assert CliRunner().invoke(app, ["report", str(tmp_path)]).exit_code == 0
+    names = {p.name for p in (tmp_path / "figures").iterdir()}
+    assert names == {"path_harmonic_spring.png", "track_error_harmonic_spring.png", "overview.png", "table.md"}
+    record = json.loads((tmp_path / "results.json").read_text())["cases"][0]
+    assert figures.disturbance_title(record) == "F = 15 sin 5t N, spring k = 250 N/m"

@@ -1,0 +1,380 @@
+"""Recordings read back with rerun's own reader: the documented tree, the run's time range, the
+metrics of results.json, the physics of what only a simulation knows, the layout, safe writing,
+and a viewer that never opens where it must not."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rerun.chunk import RrdReader
+from typer.testing import CliRunner
+
+import closed_form as cf
+from afc_mujoco import recording
+from afc_mujoco.bench import bench_scenarios, run_scenarios
+from afc_mujoco.cli import app, main
+from afc_mujoco.controllers import AFCGains, PDGains
+from afc_mujoco.inertia import MujocoInertiaDiagonal
+from afc_mujoco.model import ArmVariant, build_batch
+from afc_mujoco.recording import (
+    RECORDING_FILE,
+    REFERENCE_PATHS,
+    SCALAR_ENTITIES,
+    documented_paths,
+    read_recording,
+)
+from afc_mujoco.results import OutputError
+from afc_mujoco.scenario import INTEGRATORS, Scenario, SimulationSettings
+
+DURATION_S, STEP_S = 1.0, 0.001
+N_STEPS = round(DURATION_S / STEP_S)
+SETTINGS = SimulationSettings(duration_s=DURATION_S)
+SCENARIOS = bench_scenarios(AFCGains(), PDGains(), SETTINGS)
+
+
+@pytest.fixture(scope="module")
+def bench_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """`afc-mujoco bench` (1 s) as a user runs it; its --out folder."""
+    out = tmp_path_factory.mktemp("bench")
+    result = CliRunner().invoke(app, ["bench", "--duration", str(DURATION_S), "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    return out
+
+
+@pytest.fixture(scope="module")
+def contents(bench_dir: Path) -> recording.RecordingContents:
+    return read_recording(bench_dir / RECORDING_FILE)
+
+
+@pytest.fixture(scope="module")
+def cases(bench_dir: Path) -> dict[str, dict]:
+    """results.json's cases by entity path."""
+    records = json.loads((bench_dir / "results.json").read_text())["cases"]
+    return {f"/{c['controller']}/{c['disturbance']}": c for c in records}
+
+
+def _chunks(path: Path, *, blueprint: bool = False) -> list:
+    reader = RrdReader(path)
+    store = reader.blueprints()[0] if blueprint else None
+    return list(reader.stream(store=store).collect().stream())
+
+
+# --- the tree and the time range -------------------------------------------------------------------
+
+def test_bench_writes_one_file_with_every_documented_entity(bench_dir: Path) -> None:
+    assert sorted(p.name for p in bench_dir.iterdir()) == [RECORDING_FILE, "results.json", "timings.json"]
+    paths = {chunk.entity_path for chunk in _chunks(bench_dir / RECORDING_FILE)}
+    assert set(REFERENCE_PATHS) <= paths
+    for scenario in SCENARIOS:
+        assert set(documented_paths(scenario)) <= paths, scenario.disturbance_name
+    afc_only = {name for name, (_, only) in SCALAR_ENTITIES.items() if only == "afc"}
+    for disturbance in ("none", "torque", "spring", "harmonic"):
+        for name in afc_only:
+            assert f"/afc/{disturbance}/{name}" in paths
+            assert f"/pd/{disturbance}/{name}" not in paths
+
+
+def test_time_range_and_sampling_are_the_runs(bench_dir: Path) -> None:
+    rows: dict[str, list[np.ndarray]] = defaultdict(list)
+    for chunk in _chunks(bench_dir / RECORDING_FILE):
+        if "sim_time" in chunk.timeline_names:
+            rows[chunk.entity_path].append(chunk.to_record_batch().column("sim_time").cast("int64").to_numpy())
+    state = np.arange(N_STEPS + 1) * 1_000_000  # [ns]
+    for entity, parts in rows.items():
+        ns = np.sort(np.concatenate(parts))
+        name = entity.split("/", 3)[3]
+        if name == "plane/arm":  # 50 Hz
+            np.testing.assert_array_equal(ns, state[::20])
+        elif name in ("track_error_mm", "joints/angle_rad", "joints/error_rad") or entity.startswith("/reference"):
+            np.testing.assert_array_equal(ns, state)  # t_0 … t_n
+        else:
+            np.testing.assert_array_equal(ns, state[:-1])  # per-step inputs: t_0 … t_{n-1}
+    assert min(r[0].min() for r in rows.values()) == 0
+    assert max(np.concatenate(r).max() for r in rows.values()) == round(DURATION_S * 1e9)
+
+
+def test_logged_track_error_reproduces_results_json(contents, cases) -> None:
+    assert len(cases) == 8
+    for root, case in cases.items():
+        error_m = contents.series[f"{root}/track_error_mm"].values[:, 0] * 1e-3
+        assert error_m[0] == 0.0  # the start, on the path: not a metric sample
+        samples = error_m[1:]
+        assert samples.mean() == pytest.approx(case["mean_error_m"], rel=1e-12)
+        assert np.sqrt(np.mean(samples**2)) == pytest.approx(case["rms_error_m"], rel=1e-12)
+        assert samples.max() == pytest.approx(case["max_error_m"], rel=1e-12)
+
+
+def test_parameters_and_metrics_are_static_data(contents, cases) -> None:
+    for root, case in cases.items():
+        info = contents.info[root]
+        assert json.loads(info["parameters_json"]) == case["parameters"]
+        for key in ("controller", "disturbance", "stable", "mean_error_m", "rms_error_m", "max_error_m",
+                    "paper_mean_error_m"):
+            assert info[key] == case[key], key
+    assert contents.has_blueprint
+
+
+# --- what the recording shows matches independent physics ------------------------------------------
+
+def test_paths_and_arm_follow_the_closed_form_kinematics(contents, bench_dir: Path) -> None:
+    t = np.arange(N_STEPS + 1) * STEP_S
+    np.testing.assert_allclose(contents.paths_m["/reference/plane/desired"], cf.circle(t)[0], atol=1e-7)
+    q_desired = contents.series["/reference/joints/angle_rad"].values
+    np.testing.assert_allclose(q_desired, cf.joint_reference(t)[0], rtol=0, atol=1e-12)
+    for root in ("/afc/torque", "/pd/torque"):
+        q = contents.series[f"{root}/joints/angle_rad"].values
+        np.testing.assert_allclose(contents.paths_m[f"{root}/plane/actual"], cf.end_point(q), atol=1e-7)
+        error = contents.series[f"{root}/joints/error_rad"].values
+        np.testing.assert_allclose(error, q_desired - q, rtol=0, atol=1e-15)
+    arm = [c for c in _chunks(bench_dir / RECORDING_FILE)
+           if c.entity_path == "/pd/torque/plane/arm" and not c.is_static]
+    batches = [c.to_record_batch() for c in arm]
+    order = np.argsort(np.concatenate([b.column("sim_time").cast("int64").to_numpy() for b in batches]))
+    strips = np.concatenate([np.asarray(b.column("LineStrips2D:strips").flatten().flatten().flatten())
+                             for b in batches]).reshape(-1, 3, 2)[order]
+    q = contents.series["/pd/torque/joints/angle_rad"].values[::20]
+    np.testing.assert_allclose(strips[:, 0], 0.0, atol=1e-7)  # the base
+    np.testing.assert_allclose(strips[:, 1], cf.L1 * np.stack([np.cos(q[:, 0]), np.sin(q[:, 0])], -1), atol=1e-7)
+    np.testing.assert_allclose(strips[:, 2], cf.end_point(q), atol=1e-7)
+
+
+def test_true_disturbance_is_the_applied_torque_plus_jt_f(contents) -> None:
+    t = np.arange(N_STEPS) * STEP_S
+    for controller in ("afc", "pd"):
+        root = f"/{controller}"
+        q = contents.series[f"{root}/harmonic/joints/angle_rad"].values[:-1]
+        force = np.stack([15.0 * np.sin(5.0 * t), np.zeros_like(t)], -1)
+        expected = np.einsum("kji,kj->ki", cf.jacobian(q), force)
+        np.testing.assert_allclose(contents.series[f"{root}/harmonic/disturbance/true_nm"].values, expected,
+                                   rtol=1e-9, atol=1e-12)
+        q = contents.series[f"{root}/spring/joints/angle_rad"].values[:-1]
+        force = -250.0 * (cf.end_point(q) - np.array(cf.CENTRE))
+        expected = np.einsum("kji,kj->ki", cf.jacobian(q), force)
+        np.testing.assert_allclose(contents.series[f"{root}/spring/disturbance/true_nm"].values, expected,
+                                   rtol=1e-9, atol=1e-12)
+        np.testing.assert_array_equal(contents.series[f"{root}/torque/disturbance/true_nm"].values, 10.0)
+        np.testing.assert_array_equal(contents.series[f"{root}/none/disturbance/true_nm"].values, 0.0)
+
+
+def test_afc_estimate_lies_on_the_true_disturbance(contents) -> None:
+    """−Td* of step k estimates Td of step k−1, up to the unmodelled (H − IN) θ̈ + c: under 0.05 N m
+    once the start-up transient (50 ms) is over, for disturbances of up to 10 N m."""
+    for disturbance in ("none", "torque", "spring", "harmonic"):
+        estimate = contents.series[f"/afc/{disturbance}/disturbance/estimate_nm"].values
+        truth = contents.series[f"/afc/{disturbance}/disturbance/true_nm"].values
+        assert np.abs(estimate[0]).max() == 0.0  # nothing measured yet
+        assert np.abs(estimate[50:] - truth[49:-1]).max() < 0.05, disturbance
+    torque = contents.series["/afc/torque/disturbance/estimate_nm"].values
+    assert np.abs(torque[50:] - 10.0).max() < 0.05
+
+
+def test_inertia_estimate_is_c_times_the_closed_form_diagonal(contents) -> None:
+    for disturbance in ("none", "spring"):
+        q = contents.series[f"/afc/{disturbance}/joints/angle_rad"].values[:-1]
+        h = np.diagonal(cf.inertia_matrix(q[:, 1]), axis1=-2, axis2=-1)
+        diag = contents.series[f"/afc/{disturbance}/inertia/diag_h_kgm2"].values
+        np.testing.assert_allclose(diag, h, rtol=1e-9)
+        estimate = contents.series[f"/afc/{disturbance}/inertia/estimate_kgm2"].values
+        np.testing.assert_allclose(estimate, 0.8 * diag, rtol=1e-12)
+
+
+@pytest.mark.parametrize("payload", [None, 0.0, 0.5])
+def test_vectorised_diag_h_equals_mujoco_at_every_pose(payload) -> None:
+    q = np.random.default_rng(3).uniform(-np.pi, np.pi, (64, 2))
+    batch = build_batch([ArmVariant(payload_mass_kg=payload)], timestep_s=STEP_S,
+                        integrator=INTEGRATORS["rk4"])
+    inertia = MujocoInertiaDiagonal(batch)
+    expected = np.array([inertia(q[i : i + 1], np.arange(1))[0] for i in range(len(q))])
+    scenario = Scenario(payload_mass_kg=payload)
+    np.testing.assert_allclose(recording.plant_inertia_diagonal(scenario, q), expected, rtol=1e-12, atol=1e-15)
+
+
+# --- the layout -----------------------------------------------------------------------------------------
+
+def _blueprint(path: Path) -> tuple[dict, dict, dict]:
+    """Views and containers of the stored blueprint by id, and the time panel's properties."""
+    views: dict[str, dict] = defaultdict(dict)
+    containers: dict[str, dict] = defaultdict(dict)
+    panel: dict = {}
+    for chunk in _chunks(path, blueprint=True):
+        batch = chunk.to_record_batch()
+        values = {n: batch.column(n).to_pylist()[-1] for n in batch.schema.names if ":" in n}
+        parts = chunk.entity_path.strip("/").split("/")
+        if parts[0] == "view":
+            views[parts[1]].update(values)
+        elif parts[0] == "container":
+            containers[parts[1]].update(values)
+        elif parts[0] == "time_panel":
+            panel.update(values)
+    return views, containers, panel
+
+
+def test_layout_opens_on_the_papers_figures_afc_vs_pd(bench_dir: Path) -> None:
+    views, containers, panel = _blueprint(bench_dir / RECORDING_FILE)
+    assert panel["TimePanelBlueprint:timeline"] == ["sim_time"]
+    tabs = next(c for c in containers.values() if c.get("ContainerBlueprint:active_tab"))
+    first = tabs["ContainerBlueprint:active_tab"][0]
+    assert tabs["ContainerBlueprint:contents"][0] == first
+    grid = containers[first.split("/")[1]]
+    assert grid["ContainerBlueprint:display_name"] == ["Paper: path and track error"]
+    assert grid["ContainerBlueprint:grid_columns"] == [4]
+    shown = [views[item.split("/")[1]] for item in grid["ContainerBlueprint:contents"]]
+    order = ("none", "torque", "spring", "harmonic")
+    for d, view in zip(order, shown[:4], strict=True):  # top row: paths
+        assert view["ViewBlueprint:class_identifier"] == ["2D"]
+        assert view["ViewContents:query"] == ["/reference/plane/**", f"/afc/{d}/plane/**", f"/pd/{d}/plane/**"]
+    for d, view in zip(order, shown[4:], strict=True):  # bottom row: track errors
+        assert view["ViewBlueprint:class_identifier"] == ["TimeSeries"]
+        assert view["ViewContents:query"] == [f"/afc/{d}/track_error_mm", f"/pd/{d}/track_error_mm"]
+
+
+def test_run_records_its_single_case_with_combined_disturbances(tmp_path: Path) -> None:
+    args = ["run", "--controller", "pd", "--disturbance", "torque", "--disturbance", "spring",
+            "--duration", "0.1", "--out", str(tmp_path)]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    contents = read_recording(tmp_path / RECORDING_FILE)
+    assert {p.split("/")[2] for p in contents.entity_paths if p.startswith("/pd/")} == {"spring_torque"}
+    assert not any(p.startswith("/afc") for p in contents.entity_paths)
+    assert contents.time_range_s == (0.0, pytest.approx(0.1, abs=1e-12))
+    case = json.loads((tmp_path / "results.json").read_text())["cases"][0]
+    error = contents.series["/pd/spring_torque/track_error_mm"].values[1:, 0] * 1e-3
+    assert error.mean() == pytest.approx(case["mean_error_m"], rel=1e-12)
+
+
+def test_no_record_writes_no_recording_and_never_imports_rerun(tmp_path: Path) -> None:
+    command = [sys.executable, "-X", "importtime", "-m", "afc_mujoco", "bench", "--no-record",
+               "--duration", "0.01", "--out", str(tmp_path)]
+    done = subprocess.run(command, capture_output=True, text=True, check=True)
+    assert not (tmp_path / RECORDING_FILE).exists()
+    imported = [line.rsplit("|", 1)[-1].strip() for line in done.stderr.splitlines() if "|" in line]
+    assert "rerun" not in imported and "afc_mujoco.cli" in imported
+
+
+# --- safe writing ---------------------------------------------------------------------------------
+
+def _short_results() -> list:
+    return run_scenarios(SCENARIOS[:1] + SCENARIOS[4:5], keep_traces=True).results
+
+
+def test_unwritable_recording_is_a_one_line_error_and_leaves_nothing(tmp_path, monkeypatch, capsys) -> None:
+    (tmp_path / RECORDING_FILE).mkdir()  # something that is not a file holds the final name
+    monkeypatch.setattr(sys, "argv", ["afc-mujoco", "bench", "--duration", "0.01", "--out", str(tmp_path)])
+    with pytest.raises(SystemExit) as exit_info:
+        main()
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith("afc-mujoco: error: cannot write recording") and err.count("\n") == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == [RECORDING_FILE]  # no results.json, no .partial
+    assert not any((tmp_path / RECORDING_FILE).iterdir())
+
+
+def test_recording_into_a_missing_folder_raises_output_error(tmp_path: Path) -> None:
+    with pytest.raises(OutputError, match="cannot write recording"):
+        recording.write_recording(tmp_path / "missing" / RECORDING_FILE, _short_results(), command="test")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_interrupted_write_leaves_no_file_that_looks_complete(tmp_path, monkeypatch) -> None:
+    final = tmp_path / RECORDING_FILE
+    final.write_bytes(b"RRF2 the previous run")
+    seen: list[list[str]] = []
+    log_case = recording._log_case
+
+    def interrupted(*args, **kwargs):
+        seen.append(sorted(p.name for p in tmp_path.iterdir()))
+        log_case(*args, **kwargs)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(recording, "_log_case", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        recording.write_recording(final, _short_results(), command="test")
+    partial = [n for n in seen[0] if n != RECORDING_FILE]
+    assert len(partial) == 1 and partial[0].startswith(f".{RECORDING_FILE}.") and partial[0].endswith(".partial")
+    assert sorted(p.name for p in tmp_path.iterdir()) == [RECORDING_FILE]
+    assert final.read_bytes() == b"RRF2 the previous run"  # the old file, untouched
+
+
+def test_written_recording_is_readable_by_others(tmp_path: Path) -> None:
+    path = recording.write_recording(tmp_path / RECORDING_FILE, _short_results(), command="test")
+    assert path.stat().st_mode & 0o044  # not a private temporary file
+
+
+# --- the viewer -----------------------------------------------------------------------------------
+
+@pytest.mark.parametrize(("env", "platform", "reason"), [
+    ({"CI": "true", "DISPLAY": ":0"}, "linux", "CI is set"),
+    ({"CI": "1"}, "darwin", "CI is set"),
+    ({}, "linux", "no display"),
+    ({"DISPLAY": ""}, "linux", "no display"),
+    ({"DISPLAY": ":0"}, "linux", None),
+    ({"WAYLAND_DISPLAY": "wayland-0"}, "linux", None),
+    ({"CI": "false", "DISPLAY": ":0"}, "linux", None),
+    ({}, "darwin", None),
+    ({}, "win32", None),
+])
+def test_headless_detection(env, platform, reason) -> None:
+    found = recording.headless_reason(env, platform)
+    assert (found is None) if reason is None else found.startswith(reason)
+
+
+def _view(monkeypatch, capsys, *args: str) -> tuple[int, str, str, list]:
+    calls: list = []
+    monkeypatch.setattr(subprocess, "call", lambda command: calls.append(command) or 0)
+    monkeypatch.setattr(sys, "argv", ["afc-mujoco", "view", *args])
+    with pytest.raises(SystemExit) as exit_info:
+        main()
+    out, err = capsys.readouterr()
+    return exit_info.value.code, out, err, calls
+
+
+def test_view_opens_the_folders_recording_with_the_rerun_next_to_python(bench_dir, monkeypatch, capsys) -> None:
+    monkeypatch.delenv("CI", raising=False)
+    monkeypatch.setenv("DISPLAY", ":0")
+    monkeypatch.setattr(sys, "platform", "linux")
+    code, _, _, calls = _view(monkeypatch, capsys, str(bench_dir))
+    assert code == 0
+    assert calls == [[str(Path(sys.executable).parent / "rerun"), str(bench_dir / RECORDING_FILE)]]
+
+
+@pytest.mark.parametrize("env", [{"CI": "true", "DISPLAY": ":0"}, {}])
+def test_view_refuses_headless_with_one_line(bench_dir, monkeypatch, capsys, env) -> None:
+    for name in ("CI", "DISPLAY", "WAYLAND_DISPLAY"):
+        monkeypatch.delenv(name, raising=False)
+    for name, value in env.items():
+        monkeypatch.setenv(name, value)
+    monkeypatch.setattr(sys, "platform", "linux")
+    code, _, err, calls = _view(monkeypatch, capsys, str(bench_dir / RECORDING_FILE))
+    assert code == 2 and calls == []
+    assert err.startswith("afc-mujoco: error: not opening a viewer") and err.count("\n") == 1
+    assert f"rerun {bench_dir / RECORDING_FILE}" in err
+
+
+@pytest.mark.parametrize("target", ["missing.rrd", "results.json"])
+def test_view_refuses_what_is_not_a_recording(bench_dir, monkeypatch, capsys, target) -> None:
+    monkeypatch.setenv("DISPLAY", ":0")
+    code, _, err, calls = _view(monkeypatch, capsys, str(bench_dir / target))
+    assert code == 2 and calls == [] and err.count("\n") == 1
+    assert "no recording at" in err or "is not a rerun recording" in err
+
+
+def test_a_diverged_case_is_logged_up_to_its_divergence_not_frozen(tmp_path: Path) -> None:
+    settings = SimulationSettings(duration_s=0.2)
+    results = run_scenarios(bench_scenarios(AFCGains(c=1.6), PDGains(), settings), keep_traces=True).results
+    assert not results[1].stable and results[5].stable  # AFC (torque) diverges, PD does not
+    contents = read_recording(recording.write_recording(tmp_path / RECORDING_FILE, results, command="test"))
+    diverged = results[1].diverged_at_s
+    error = contents.series["/afc/torque/track_error_mm"]
+    assert error.time_s[-1] == pytest.approx(diverged - STEP_S) and error.time_s[-1] < diverged
+    assert np.isfinite(error.values).all() and error.values[-1, 0] > 0.0  # not the frozen arm's zero
+    assert contents.series["/afc/torque/joints/current_a"].time_s[-1] == pytest.approx(diverged - 2 * STEP_S)
+    info = contents.info["/afc/torque"]
+    assert info["diverged_at_s"] == diverged and "mean_error_m" not in info
+    assert contents.series["/pd/torque/track_error_mm"].time_s[-1] == pytest.approx(0.2)
+    assert contents.time_range_s == (0.0, pytest.approx(0.2))

@@ -1,0 +1,411 @@
+"""Sweeps: grid specification and its errors, batch planning, per-scenario payload and the inertia
+model, fault isolation in a batch, result files, Ctrl-C and --resume, figures, the command line."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from afc_mujoco.cli import main
+from afc_mujoco.controllers import AFCGains
+from afc_mujoco.executors import Batch, LocalExecutor, plan_batches, run_batch
+from afc_mujoco.inertia import MujocoInertiaDiagonal
+from afc_mujoco.model import ArmVariant, build_batch
+from afc_mujoco.scenario import INTEGRATORS, Scenario, SimulationSettings
+from afc_mujoco.simulation import simulate
+from afc_mujoco.sweep import PARAMETERS, SweepError, build_spec, load_spec_file, scenarios_of
+from afc_mujoco.sweep_run import CSV_COLUMNS, SweepInterrupted, run_sweep
+
+SHORT = "duration_s=0.3"
+
+
+def values(spec, name):
+    return [p[name] for p in spec.points()]
+
+
+# --- the grid -----------------------------------------------------------------------------------
+
+
+def test_ranges_lists_and_log_ranges():
+    assert build_spec(params=["c=0.1:0.3:3"]).grids[0].axes == (("c", (0.1, 0.2, 0.3)),)
+    assert build_spec(params=["c=0.4,0.8,1.2"]).grids[0].axes == (("c", (0.4, 0.8, 1.2)),)
+    assert build_spec(params=["timestep_s=0.0005:0.002:3:log"]).grids[0].axes == (
+        ("timestep_s", (0.0005, 0.001, 0.002)),)
+    assert build_spec(params=["feedforward=true,false"]).grids[0].axes == (("feedforward", (True, False)),)
+
+
+def test_grid_is_the_product_last_parameter_fastest():
+    spec = build_spec(params=["c=0.4,0.8", "disturbance=none,torque", "payload_mass_kg=0.1,0.3"])
+    assert [(p["c"], p["disturbance"], p["payload_mass_kg"]) for p in spec.points()] == [
+        (c, d, m) for c in (0.4, 0.8) for d in ("none", "torque") for m in (0.1, 0.3)]
+
+
+def test_parameters_that_do_not_apply_are_blank_and_not_duplicated():
+    points = build_spec(params=["controller=afc,pd", "c=0.4,0.8", "disturbance=none,spring"]).points()
+    assert len(points) == 2 * 2 + 2  # PD does not multiply by c
+    pd = [p for p in points if p["controller"] == "pd"]
+    assert all(p["c"] is None and p["kc"] is None and p["pd_kp"] == 700.0 for p in pd)
+    none = [p for p in points if p["disturbance"] == "none"]
+    assert all(p["spring_stiffness_n_per_m"] is None for p in none)
+    assert all(p["spring_stiffness_n_per_m"] == 250.0 for p in points if p["disturbance"] == "spring")
+
+
+def test_every_scenario_parameter_reaches_the_scenario():
+    spec = build_spec(params=[
+        "controller=afc", "c=0.7", "kc=0.9", "afc_kp=600", "afc_kd=400", "feedforward=true", "inertia_model=nominal",
+        "timestep_s=0.002", "integrator=euler", "duration_s=3", "payload_mass_kg=0.4",
+        "disturbance=torque+harmonic+spring", "torque_nm=4", "harmonic_amplitude_n=9", "harmonic_frequency_rad_s=3",
+        "harmonic_direction_deg=90", "spring_stiffness_n_per_m=120", "spring_anchor_x_m=0.2", "spring_anchor_y_m=0.05",
+    ])
+    (scenario,) = scenarios_of(spec.points())
+    assert scenario.controller == AFCGains(kp=600, kd=400, c=0.7, kc=0.9, feedforward=True, inertia_model="nominal")
+    assert scenario.simulation == SimulationSettings(timestep_s=0.002, integrator="euler", duration_s=3.0)
+    assert scenario.payload_mass_kg == 0.4
+    kinds = {d.kind: d for d in scenario.disturbances}
+    assert kinds["torque"].torque_nm == (4.0, 4.0)
+    assert kinds["harmonic"].amplitude_n == 9 and kinds["harmonic"].frequency_rad_s == 3
+    np.testing.assert_allclose(kinds["harmonic"].direction, (0.0, 1.0), atol=1e-15)
+    assert kinds["spring"].stiffness_n_per_m == 120 and kinds["spring"].anchor_m == (0.2, 0.05)
+    pd = scenarios_of(build_spec(params=["controller=pd", "pd_kp=500", "pd_kd=3"]).points())[0]
+    assert (pd.controller.kp, pd.controller.kd) == (500.0, 3.0)
+
+
+@pytest.mark.parametrize(("param", "message"), [
+    ("cc=1", "--param: unknown parameter 'cc' (did you mean 'c'?)"),
+    ("c", "--param needs NAME=VALUES (e.g. c=0.2:1.6:8), got 'c'"),
+    ("c=0.1:2", "parameter 'c': bad range '0.1:2' (write start:stop:count, e.g. 0.2:1.6:8)"),
+    ("c=1:2:0", "parameter 'c': range '1:2:0' needs a whole count >= 1, got 0"),
+    ("c=-1", "parameter 'c': -1.0 is not allowed: c must be a positive finite number, got -1.0"),
+    ("c=abc", "parameter 'c': 'abc' is not a number"),
+    ("c=nan", "parameter 'c': 'nan' is not a finite number"),
+    ("timestep_s=0.001:0.01:3:log2", "parameter 'timestep_s': range spacing must be 'linear' or 'log', got 'log2'"),
+    ("integrator=rk5", "parameter 'integrator': 'rk5' is not one of euler, rk4, implicit, implicitfast"),
+    ("disturbance=torq", "parameter 'disturbance': 'torq' is not a disturbance "
+                         "(use none, torque, harmonic, spring, or kinds joined by '+')"),
+    ("feedforward=maybe", "parameter 'feedforward': 'maybe' is not true or false"),
+    ("payload_mass_kg=-0.1", "parameter 'payload_mass_kg': -0.1 is not allowed: "
+                             "payload mass must be a finite number >= 0, got -0.1"),
+])
+def test_bad_option_values_name_the_key_and_the_value(param, message):
+    with pytest.raises(SweepError) as error:
+        build_spec(params=[param])
+    assert str(error.value) == message
+
+
+def test_a_parameter_no_scenario_has_is_an_error():
+    with pytest.raises(SweepError, match="^parameter 'spring_stiffness_n_per_m' applies only to scenarios with "
+                                         "the spring disturbance, and no scenario of the sweep has it$"):
+        build_spec(params=["spring_stiffness_n_per_m=100,200"]).points()
+
+
+def test_bad_combinations_name_their_values():
+    with pytest.raises(SweepError, match="^scenario timestep_s=0.01, duration_s=0.001: duration must be at least"):
+        scenarios_of(build_spec(params=["timestep_s=0.01", "duration_s=0.001"]).points())
+
+
+TOML = """
+[[grid]]
+controller = "afc"
+c = { start = 0.4, stop = 0.8, count = 3 }
+disturbance = ["none", "torque+spring"]
+
+[[grid]]
+controller = "pd"
+pd_kd = "2.5,5"
+
+[figures]
+heatmap = ["c", "disturbance"]
+line = "c"
+"""
+
+
+def test_toml_file_grids_and_figures(tmp_path):
+    path = tmp_path / "sweep.toml"
+    path.write_text(TOML)
+    spec = load_spec_file(path)
+    points = spec.points()
+    assert [(p["controller"], p["c"], p["disturbance"]) for p in points[:6]] == [
+        ("afc", c, d) for c in (0.4, 0.6, 0.8) for d in ("none", "spring+torque")]
+    assert [(p["controller"], p["pd_kd"]) for p in points[6:]] == [("pd", 2.5), ("pd", 5.0)]
+    assert spec.figures.heatmaps == (("c", "disturbance"),) and spec.figures.lines == ("c",)
+    # a --param replaces the key in every grid (and adds it where missing)
+    both = build_spec(path, ["duration_s=2", "c=0.5"]).points()
+    assert {p["duration_s"] for p in both} == {2.0}
+    assert {p["c"] for p in both if p["controller"] == "afc"} == {0.5}
+
+
+@pytest.mark.parametrize(("text", "message"), [
+    ("[grid]\ncc = 1\n", "[grid] unknown parameter 'cc' (did you mean 'c'?)"),
+    ("[grid]\nc = -1\n", "parameter 'c': -1.0 is not allowed: c must be a positive finite number, got -1.0"),
+    ("[grid]\nc = true\n", "parameter 'c': True is not a number"),
+    ("[grid]\nc = []\n", "parameter 'c': empty list"),
+    ("[grid]\nc = { start = 1, stop = 2 }\n",
+     "parameter 'c': a range table needs start, stop, count (and optionally spacing)"),
+    ("[grids]\nc = 1\n", "unknown table or key 'grids' (known: grid, figures)"),
+    ("[figures]\nheatmap = [\"c\"]\n", "[figures] heatmap must be a pair of parameter names, got ['c']"),
+    ("[grid\n", "not valid TOML: "),
+])
+def test_toml_errors_name_the_key_and_the_value(tmp_path, text, message):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(SweepError) as error:
+        load_spec_file(path)
+    assert str(error.value).startswith(f"sweep file '{path}': " + message) or str(error.value) == message
+
+
+# --- batches ------------------------------------------------------------------------------------
+
+
+def test_plan_groups_by_settings_caps_the_size_and_feeds_every_worker():
+    spec = build_spec(params=["c=0.2:1.0:40", "timestep_s=0.001,0.002", SHORT])
+    scenarios = scenarios_of(spec.points())
+    batches = plan_batches(scenarios, batch_size=16, workers=2)
+    assert sorted(i for b in batches for i in b.indices) == list(range(80))
+    for batch in batches:
+        assert len(batch.indices) <= 16
+        assert len({s.simulation for s in batch.scenarios}) == 1
+    assert [len(b.indices) for b in batches] == [14, 13, 13, 14, 13, 13]
+    assert plan_batches(scenarios, batch_size=16, workers=2) == batches  # deterministic
+    # fewer batches than workers: split further, keeping at least 16 arms per batch
+    one_step = scenarios[0::2]  # the 40 at 1 ms
+    assert [len(b.indices) for b in plan_batches(one_step, batch_size=256, workers=2)] == [20, 20]
+    assert [len(b.indices) for b in plan_batches(one_step[:20], batch_size=256, workers=2)] == [20]
+    assert [len(b.indices) for b in plan_batches(one_step, batch_size=256, workers=1)] == [40]
+
+
+# --- payload and the controller's model --------------------------------------------------------
+
+
+def _afc_inertia(payload: float, model: str) -> np.ndarray:
+    scenario = Scenario(controller=AFCGains(inertia_model=model), payload_mass_kg=payload,
+                        simulation=SimulationSettings(duration_s=0.01))
+    return simulate([scenario], keep_traces=True)[0].traces
+
+
+@pytest.mark.parametrize("payload", [0.0, 0.6])
+def test_plant_inertia_model_tracks_the_payload_and_nominal_does_not(payload):
+    """IN = c diag(H) from mj_fullM: of the simulated arm (plant), or of the MJCF arm (nominal)."""
+    c = AFCGains().c
+    for model, variant in (("plant", ArmVariant(payload_mass_kg=payload)), ("nominal", ArmVariant())):
+        traces = _afc_inertia(payload, model)
+        batch = build_batch([variant], timestep_s=0.001, integrator=INTEGRATORS["rk4"])
+        h = MujocoInertiaDiagonal(batch).matrix(traces.q[:1])[0]
+        np.testing.assert_allclose(traces.inertia_estimate[0], c * np.diag(h), rtol=1e-14)
+    assert not np.allclose(_afc_inertia(payload, "plant").inertia_estimate[0],
+                           _afc_inertia(payload, "nominal").inertia_estimate[0])
+
+
+def test_payload_varies_per_scenario_in_one_batch():
+    points = build_spec(params=["payload_mass_kg=0.1,0.3,0.6", "inertia_model=nominal", "duration_s=1"]).points()
+    results = simulate(scenarios_of(points))
+    errors = [r.metrics.mean_error_m for r in results]
+    assert len(set(errors)) == 3
+    for scenario, result in zip(scenarios_of(points), results, strict=True):
+        assert simulate([scenario])[0] == result
+
+
+# --- faults -------------------------------------------------------------------------------------
+
+
+def test_unstable_scenarios_are_flagged_and_never_touch_their_neighbours(tmp_path):
+    """One batch mixing stable and unstable c: each stable arm gets its solo result, bit for bit."""
+    spec = build_spec(params=["c=0.5,1.5,0.8,3.0,0.65", "disturbance=none,torque,harmonic", "duration_s=1"])
+    outcome = run_sweep(spec, tmp_path, executor=LocalExecutor(1), batch_size=64, draw=False)
+    assert outcome.batches_total == 1 and outcome.complete
+    rows = json.loads((tmp_path / "results.json").read_text())["scenarios"]
+    scenarios = scenarios_of(spec.points())
+    for row, scenario in zip(rows, scenarios, strict=True):
+        solo = simulate([scenario])[0]
+        assert row["stable"] is solo.stable
+        if scenario.controller.c > 1.2:
+            assert row["stable"] is False and row["mean_error_m"] is None
+            assert 0 < row["diverged_at_s"] < 1.0
+        else:
+            assert row["stable"] is True and row["diverged_at_s"] is None
+            assert row["mean_error_m"] == solo.metrics.mean_error_m
+            assert row["max_error_m"] == solo.metrics.max_error_m
+
+
+# --- files --------------------------------------------------------------------------------------
+
+GRID = ["c=0.5,0.8,1.5", "disturbance=none,torque", "payload_mass_kg=0.1,0.4", SHORT]
+
+
+def test_result_files_one_row_per_scenario_with_every_parameter(tmp_path):
+    spec = build_spec(params=GRID)
+    outcome = run_sweep(spec, tmp_path, executor=LocalExecutor(1), batch_size=5, draw=False)
+    assert outcome.complete and outcome.scenarios_total == 12 and outcome.batches_total == 3
+    with (tmp_path / "results.csv").open() as file:
+        rows = list(csv.DictReader(file))
+    assert tuple(rows[0]) == CSV_COLUMNS
+    assert [int(r["index"]) for r in rows] == list(range(12))
+    assert {r["stable"] for r in rows} == {"true", "false"}
+    for row, point in zip(rows, spec.points(), strict=True):
+        assert row["c"] == repr(point["c"]) and row["disturbance"] == point["disturbance"]
+        assert row["torque_nm"] == ("10.0" if point["disturbance"] == "torque" else "")
+        assert (row["mean_error_m"] == "") is (row["stable"] == "false")
+    data = json.loads((tmp_path / "results.json").read_text())
+    assert data["complete"] is True and data["scenarios_total"] == 12
+    assert data["swept"] == ["disturbance", "c", "payload_mass_kg"]
+    record = data["scenarios"][0]
+    assert record["sweep"] == spec.points()[0]
+    assert record["parameters"]["gains"]["c"] == 0.5 and record["parameters"]["payload_mass_kg"] == 0.1
+    assert {"stable", "diverged_at_s", "mean_error_m", "rms_error_m", "max_error_m"} <= set(record)
+    assert not (tmp_path / "INCOMPLETE").exists()
+    timings = json.loads((tmp_path / "timings.json").read_text())
+    assert timings["arm_steps_run"] == 12 * 300 and timings["wall_time_s"] > 0
+
+
+def test_same_sweep_gives_byte_identical_files(tmp_path):
+    for name, workers, batch_size in (("a", 1, 5), ("b", 2, 5), ("c", 1, 100)):
+        run_sweep(build_spec(params=GRID), tmp_path / name, executor=LocalExecutor(workers),
+                  batch_size=batch_size, draw=False)
+    for name in ("results.csv", "results.json"):
+        reference = (tmp_path / "a" / name).read_bytes()
+        assert (tmp_path / "b" / name).read_bytes() == reference
+        assert (tmp_path / "c" / name).read_bytes() == reference  # batching does not change a number
+        assert b"wall" not in reference
+
+
+class InterruptAfter:
+    """A local executor that raises KeyboardInterrupt (as Ctrl-C does) after `after` batches."""
+
+    name, workers = "local", 1
+
+    def __init__(self, after: int) -> None:
+        self.after, self.ran = after, []
+
+    def run(self, batches, on_result, progress=None):
+        for batch in batches:
+            if len(self.ran) == self.after:
+                raise KeyboardInterrupt
+            on_result(batch, run_batch(batch))
+            self.ran.append(batch.batch_id)
+
+
+def test_interrupt_keeps_finished_batches_and_resume_finishes_only_the_rest(tmp_path):
+    spec = build_spec(params=GRID)
+    run_sweep(spec, tmp_path / "whole", executor=LocalExecutor(1), batch_size=3, draw=False)
+
+    out = tmp_path / "cut"
+    first = InterruptAfter(2)
+    with pytest.raises(SweepInterrupted) as stop:
+        run_sweep(spec, out, executor=first, batch_size=3, draw=False)
+    assert stop.value.outcome.scenarios_done == 6 and not stop.value.outcome.complete
+    assert "afc-mujoco sweep --resume --out" in (out / "INCOMPLETE").read_text()
+    partial = json.loads((out / "results.json").read_text())
+    assert partial["complete"] is False and partial["scenarios_done"] == 6
+    assert partial["missing_indices"] == list(range(6, 12))
+    assert len((out / "results.csv").read_text().splitlines()) == 1 + 6
+    with pytest.raises(SweepError, match="already holds a sweep: add --resume"):
+        run_sweep(spec, out, executor=LocalExecutor(1), batch_size=3)
+
+    second = InterruptAfter(99)
+    outcome = run_sweep(None, out, executor=second, resume=True, draw=False)
+    assert sorted(first.ran + second.ran) == [0, 1, 2, 3] and not set(first.ran) & set(second.ran)
+    assert outcome.complete and outcome.batches_run == 2
+    assert not (out / "INCOMPLETE").exists()
+    for name in ("results.csv", "results.json"):
+        assert (out / name).read_bytes() == (tmp_path / "whole" / name).read_bytes()
+    # resuming a finished sweep runs nothing; resuming with other parameters is refused
+    again = InterruptAfter(99)
+    assert run_sweep(spec, out, executor=again, resume=True, draw=False).batches_run == 0 and again.ran == []
+    with pytest.raises(SweepError, match="holds a different sweep"):
+        run_sweep(build_spec(params=["c=0.3", SHORT]), out, executor=again, resume=True)
+
+
+def test_ctrl_c_on_the_command_line_then_resume(tmp_path):
+    """A real SIGINT to the process group (as a terminal sends it) with two worker processes."""
+    out = tmp_path / "sweep"
+    args = [sys.executable, "-m", "afc_mujoco", "sweep", "-p", "c=0.4:0.8:5", "-p", "disturbance=none,torque",
+            "-p", "duration_s=2", "--batch-size", "1", "--workers", "2", "--no-figures", "--out", str(out)]
+    process = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.monotonic() + 120
+    while not (out / "batches").is_dir() or len(list((out / "batches").glob("batch-*.json"))) < 2:
+        assert process.poll() is None, process.communicate()
+        assert time.monotonic() < deadline
+        time.sleep(0.02)
+    os.killpg(process.pid, signal.SIGINT)
+    _, err = process.communicate(timeout=60)
+    assert process.returncode == 130, err
+    assert "interrupted:" in err and "--resume" in err
+    done = json.loads((out / "results.json").read_text())
+    assert done["complete"] is False and 2 <= done["scenarios_done"] < 10
+    resumed = subprocess.run([sys.executable, "-m", "afc_mujoco", "sweep", "--resume", "--out", str(out),
+                              "--no-figures", "--workers", "1"], capture_output=True, text=True, timeout=300)
+    assert resumed.returncode == 0, resumed.stderr
+    whole = tmp_path / "whole"
+    run_sweep(build_spec(params=["c=0.4:0.8:5", "disturbance=none,torque", "duration_s=2"]), whole,
+              executor=LocalExecutor(1), batch_size=1, draw=False)
+    for name in ("results.csv", "results.json"):
+        assert (out / name).read_bytes() == (whole / name).read_bytes()
+
+
+# --- figures and the command line ---------------------------------------------------------------
+
+
+def invoke(monkeypatch, capsys, *args: str) -> tuple[int, str, str]:
+    monkeypatch.setattr(sys, "argv", ["afc-mujoco", *args])
+    with pytest.raises(SystemExit) as exit_info:
+        main()
+    out, err = capsys.readouterr()
+    code = exit_info.value.code
+    return (code if isinstance(code, int) else 1), out, err
+
+
+def test_sweep_command_writes_results_and_figures(monkeypatch, capsys, tmp_path):
+    pytest.importorskip("matplotlib")
+    code, out, err = invoke(monkeypatch, capsys, "sweep", "-p", "c=0.5,0.8,1.5", "-p", "timestep_s=0.001,0.002",
+                            "-p", "disturbance=none,spring", "-p", SHORT, "--heatmap", "c,timestep_s",
+                            "--line", "c", "--workers", "1", "--out", str(tmp_path))
+    assert code == 0, err
+    assert "12 scenarios" in out and "stable" in out
+    assert "sweep: 12 of 12 scenarios to run" in err  # plain progress when not a terminal
+    for name in ("heatmap_c_timestep_s.png", "line_c.png"):
+        assert (tmp_path / "figures" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_sweep_command_bad_input_is_one_line_and_exit_2(monkeypatch, capsys, tmp_path):
+    code, out, err = invoke(monkeypatch, capsys, "sweep", "-p", "c=0", "--out", str(tmp_path))
+    assert code == 2
+    assert err == "afc-mujoco: error: parameter 'c': 0.0 is not allowed: c must be a positive finite number, got 0.0\n"
+    path = tmp_path / "bad.toml"
+    path.write_text("[grid]\nintegrator = 'rk5'\n")
+    code, _, err = invoke(monkeypatch, capsys, "sweep", str(path), "--out", str(tmp_path))
+    assert code == 2 and err.count("\n") == 1 and "'rk5' is not one of" in err
+    assert not (tmp_path / "results.csv").exists()
+    code, _, err = invoke(monkeypatch, capsys, "sweep", "--out", str(tmp_path))
+    assert code == 2 and err == ("afc-mujoco: error: nothing to sweep: give a TOML file and/or -p NAME=VALUES "
+                                 "(see --list-parameters)\n")
+    code, _, err = invoke(monkeypatch, capsys, "sweep", "--resume", "--out", str(tmp_path / "none"))
+    assert code == 2 and "no sweep to resume in" in err
+
+
+def test_sweep_command_lists_parameters(monkeypatch, capsys):
+    code, out, _ = invoke(monkeypatch, capsys, "sweep", "--list-parameters")
+    assert code == 0
+    for name in PARAMETERS:
+        assert name in out
+
+
+def test_figures_of_parameters_not_swept_are_reported_not_fatal(tmp_path):
+    pytest.importorskip("matplotlib")
+    spec = build_spec(params=["c=0.5,0.8", SHORT], heatmaps=["c,timestep_s"])
+    outcome = run_sweep(spec, tmp_path, executor=LocalExecutor(1))
+    assert outcome.complete and outcome.figures == ()
+    assert outcome.figure_note == "heat map: 'timestep_s' is not swept (swept: c)"
+
+
+def test_batch_objects_report_their_arm_steps():
+    spec = build_spec(params=["c=0.5,0.8", "duration_s=0.5"])
+    scenarios = scenarios_of(spec.points())
+    assert Batch(0, (0, 1), tuple(scenarios)).arm_steps == 1000

@@ -1,0 +1,59 @@
+"""The Dask executor (extra 'cluster'): a local Dask cluster gives the local executor's files, byte for byte."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import pytest
+
+pytest.importorskip("distributed", reason="the extra 'cluster' (dask[distributed]) is not installed")
+
+from afc_mujoco.cli import main  # noqa: E402
+from afc_mujoco.executors import ClusterError, DaskExecutor, LocalExecutor  # noqa: E402
+from afc_mujoco.sweep import build_spec  # noqa: E402
+from afc_mujoco.sweep_run import run_sweep  # noqa: E402
+
+GRID = ["c=0.5,0.8,1.5", "disturbance=none,torque,harmonic", "timestep_s=0.001,0.002", "duration_s=0.3"]
+
+
+def test_local_dask_cluster_gives_the_local_executors_results(tmp_path):
+    spec = build_spec(params=GRID)
+    local = run_sweep(spec, tmp_path / "local", executor=LocalExecutor(1), batch_size=4, draw=False)
+    cluster = run_sweep(spec, tmp_path / "dask", executor=DaskExecutor(workers=2), batch_size=4, draw=False)
+    assert cluster.complete and cluster.batches_run == local.batches_run == 6
+    for name in ("results.csv", "results.json"):
+        assert (tmp_path / "dask" / name).read_bytes() == (tmp_path / "local" / name).read_bytes()
+    assert json.loads((tmp_path / "dask" / "timings.json").read_text())["executor"] == "dask"
+
+
+def test_sweep_command_runs_on_dask(monkeypatch, capsys, tmp_path):
+    monkeypatch.setattr(sys, "argv", ["afc-mujoco", "sweep", *(a for p in GRID for a in ("-p", p)), "--executor", "dask",
+                                      "--workers", "2", "--no-figures", "--out", str(tmp_path)])
+    with pytest.raises(SystemExit) as exit_info:
+        main()
+    out, err = capsys.readouterr()
+    assert exit_info.value.code == 0, err
+    assert "dask executor, 2 workers" in out
+    assert json.loads((tmp_path / "results.json").read_text())["scenarios_total"] == 18
+
+
+def test_unreachable_scheduler_fails_before_the_sweep_starts():
+    with pytest.raises(ClusterError, match="^cannot reach the Dask scheduler 'tcp://127.0.0.1:9': "):
+        DaskExecutor("tcp://127.0.0.1:9", connect_timeout_s=1.0)
+
+
+def test_an_existing_scheduler_by_address(tmp_path):
+    import logging
+
+    from distributed import LocalCluster
+
+    spec = build_spec(params=GRID[:2] + ["duration_s=0.2"])
+    local = run_sweep(spec, tmp_path / "local", executor=LocalExecutor(1), draw=False)
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address=None, silence_logs=logging.ERROR) as cluster:
+        executor = DaskExecutor(cluster.scheduler_address)
+        assert executor.workers == 2  # the cluster's threads
+        remote = run_sweep(spec, tmp_path / "remote", executor=executor, draw=False)
+    assert remote.batches_total == local.batches_total
+    assert (tmp_path / "remote" / "results.json").read_bytes() == (tmp_path / "local" / "results.json").read_bytes()
