@@ -20,7 +20,8 @@ class Measurement:
 
     q [rad], qd [rad/s]; qdd [rad/s^2] and torque [N m] describe the step that just ended
     (acceleration as Δq̇/h over it, torque as the torque sensor read during it); both are zero
-    before the first step.
+    before the first step. The arrays may be views of the simulation's buffers, valid only during
+    the controller call that receives them: a controller that keeps a measurement copies it.
     """
 
     q: np.ndarray
