@@ -3,29 +3,17 @@
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import pytest
 
-from afc_mujoco.cli import main
 from afc_mujoco.paper import TABLE_1_MEAN_ERROR_M
 
-SHORT = ["--duration", "1.0"]
+SHORT = ["--duration", "1.0", "--no-record"]
 
 
-def invoke(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]:
-    """Run the console entry point in-process; returns (exit code, stdout, stderr)."""
-    monkeypatch.setattr(sys, "argv", ["afc-mujoco", *args])
-    with pytest.raises(SystemExit) as exit_info:
-        main()
-    out, err = capsys.readouterr()
-    code = exit_info.value.code
-    return (code if isinstance(code, int) else 1), out, err
-
-
-def test_bench_writes_every_case_with_paper_values(monkeypatch, capsys, tmp_path: Path) -> None:
-    code, out, _ = invoke(monkeypatch, capsys, "bench", *SHORT, "--out", str(tmp_path))
+def test_bench_writes_every_case_with_paper_values(run_cli, tmp_path: Path) -> None:
+    code, out, _ = run_cli("bench", *SHORT, "--out", str(tmp_path))
     assert code == 0
     results = json.loads((tmp_path / "results.json").read_text())
     assert set(results["versions"]) == {"afc_mujoco", "mujoco"}
@@ -42,24 +30,24 @@ def test_bench_writes_every_case_with_paper_values(monkeypatch, capsys, tmp_path
         assert case in out
 
 
-def test_identical_runs_give_byte_identical_results(monkeypatch, capsys, tmp_path: Path) -> None:
+def test_identical_runs_give_byte_identical_results(run_cli, tmp_path: Path) -> None:
     for name in ("a", "b"):
-        assert invoke(monkeypatch, capsys, "bench", *SHORT, "--out", str(tmp_path / name))[0] == 0
+        assert run_cli("bench", *SHORT, "--out", str(tmp_path / name))[0] == 0
     assert (tmp_path / "a" / "results.json").read_bytes() == (tmp_path / "b" / "results.json").read_bytes()
 
 
-def test_options_reach_the_scenarios(monkeypatch, capsys, tmp_path: Path) -> None:
+def test_options_reach_the_scenarios(run_cli, tmp_path: Path) -> None:
     args = ["bench", *SHORT, "--c", "0.6", "--kc", "0.9", "--timestep", "0.002", "--integrator",
             "euler", "--feedforward", "--out", str(tmp_path)]
-    assert invoke(monkeypatch, capsys, *args)[0] == 0
+    assert run_cli(*args)[0] == 0
     afc = json.loads((tmp_path / "results.json").read_text())["cases"][0]["parameters"]
     assert afc["gains"]["c"] == 0.6 and afc["gains"]["kc"] == 0.9 and afc["gains"]["feedforward"] is True
     assert afc["simulation"] == {"timestep_s": 0.002, "integrator": "euler", "duration_s": 1.0}
 
 
-def test_check_passes_at_paper_settings_and_fails_when_afc_is_unstable(monkeypatch, capsys, tmp_path: Path) -> None:
-    assert invoke(monkeypatch, capsys, "bench", *SHORT, "--check", "--out", str(tmp_path / "ok"))[0] == 0
-    code, out, _ = invoke(monkeypatch, capsys, "bench", *SHORT, "--check", "--c", "1.5",
+def test_check_passes_at_paper_settings_and_fails_when_afc_is_unstable(run_cli, tmp_path: Path) -> None:
+    assert run_cli("bench", *SHORT, "--check", "--out", str(tmp_path / "ok"))[0] == 0
+    code, out, _ = run_cli("bench", *SHORT, "--check", "--c", "1.5",
                           "--out", str(tmp_path / "bad"))
     assert code == 1
     assert "FAIL" in out and "UNSTABLE" in out
@@ -75,18 +63,18 @@ def test_check_passes_at_paper_settings_and_fails_when_afc_is_unstable(monkeypat
     ["--c", "-1"], ["--c", "0"], ["--c", "nan"], ["--kc", "inf"], ["--timestep", "0"],
     ["--duration", "-2"], ["--integrator", "leapfrog"], ["--c", "abc"], ["--nonsense"],
 ])
-def test_bad_input_is_one_line_exit_2_and_no_results(monkeypatch, capsys, tmp_path: Path, args: list[str]) -> None:
-    code, out, err = invoke(monkeypatch, capsys, "bench", *SHORT, *args, "--out", str(tmp_path / "o"))
+def test_bad_input_is_one_line_exit_2_and_no_results(run_cli, tmp_path: Path, args: list[str]) -> None:
+    code, out, err = run_cli("bench", *SHORT, *args, "--out", str(tmp_path / "o"))
     assert code == 2
     assert len(err.strip().splitlines()) == 1 and err.startswith("afc-mujoco: error: ")
     assert "Traceback" not in err + out
     assert not (tmp_path / "o" / "results.json").exists()
 
 
-def test_unwritable_output_folder_is_a_one_line_error(monkeypatch, capsys, tmp_path: Path) -> None:
+def test_unwritable_output_folder_is_a_one_line_error(run_cli, tmp_path: Path) -> None:
     blocker = tmp_path / "file"
     blocker.write_text("not a folder")
-    code, _, err = invoke(monkeypatch, capsys, "bench", *SHORT, "--out", str(blocker / "sub"))
+    code, _, err = run_cli("bench", *SHORT, "--out", str(blocker / "sub"))
     assert code == 2 and "cannot write to output folder" in err and len(err.strip().splitlines()) == 1
 
 
@@ -94,18 +82,18 @@ def test_unwritable_output_folder_is_a_one_line_error(monkeypatch, capsys, tmp_p
     ["--controller", "lqr"], ["--disturbance", "wind"], ["--spring-stiffness", "nan"],
     ["--kp", "-5"], ["--controller", "pd", "--kd", "0"],
 ])
-def test_run_rejects_bad_scenarios(monkeypatch, capsys, tmp_path: Path, args: list[str]) -> None:
-    code, _, err = invoke(monkeypatch, capsys, "run", *SHORT, "--disturbance", "spring", *args,
+def test_run_rejects_bad_scenarios(run_cli, tmp_path: Path, args: list[str]) -> None:
+    code, _, err = run_cli("run", *SHORT, "--disturbance", "spring", *args,
                           "--out", str(tmp_path))
     assert code == 2 and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "results.json").exists()
 
 
-def test_run_combines_disturbances_with_their_parameters(monkeypatch, capsys, tmp_path: Path) -> None:
+def test_run_combines_disturbances_with_their_parameters(run_cli, tmp_path: Path) -> None:
     args = ["run", *SHORT, "--controller", "pd", "--disturbance", "torque", "--disturbance", "harmonic",
             "--torque-nm", "2", "-3", "--harmonic-amplitude", "4", "--harmonic-frequency", "6",
             "--out", str(tmp_path)]
-    assert invoke(monkeypatch, capsys, *args)[0] == 0
+    assert run_cli(*args)[0] == 0
     (case,) = json.loads((tmp_path / "results.json").read_text())["cases"]
     assert case["controller"] == "pd" and case["disturbance"] == "harmonic+torque"
     assert case["parameters"]["disturbances"] == {

@@ -15,7 +15,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from afc_mujoco.cli import main
 from afc_mujoco.controllers import AFCGains
 from afc_mujoco.executors import Batch, LocalExecutor, plan_batches, run_batch
 from afc_mujoco.inertia import MujocoInertiaDiagonal
@@ -353,18 +352,11 @@ def test_ctrl_c_on_the_command_line_then_resume(tmp_path):
 # --- figures and the command line ---------------------------------------------------------------
 
 
-def invoke(monkeypatch, capsys, *args: str) -> tuple[int, str, str]:
-    monkeypatch.setattr(sys, "argv", ["afc-mujoco", *args])
-    with pytest.raises(SystemExit) as exit_info:
-        main()
-    out, err = capsys.readouterr()
-    code = exit_info.value.code
-    return (code if isinstance(code, int) else 1), out, err
 
 
-def test_sweep_command_writes_results_and_figures(monkeypatch, capsys, tmp_path):
+def test_sweep_command_writes_results_and_figures(run_cli, tmp_path):
     pytest.importorskip("matplotlib")
-    code, out, err = invoke(monkeypatch, capsys, "sweep", "-p", "c=0.5,0.8,1.5", "-p", "timestep_s=0.001,0.002",
+    code, out, err = run_cli("sweep", "-p", "c=0.5,0.8,1.5", "-p", "timestep_s=0.001,0.002",
                             "-p", "disturbance=none,spring", "-p", SHORT, "--heatmap", "c,timestep_s",
                             "--line", "c", "--workers", "1", "--out", str(tmp_path))
     assert code == 0, err
@@ -374,24 +366,24 @@ def test_sweep_command_writes_results_and_figures(monkeypatch, capsys, tmp_path)
         assert (tmp_path / "figures" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-def test_sweep_command_bad_input_is_one_line_and_exit_2(monkeypatch, capsys, tmp_path):
-    code, out, err = invoke(monkeypatch, capsys, "sweep", "-p", "c=0", "--out", str(tmp_path))
+def test_sweep_command_bad_input_is_one_line_and_exit_2(run_cli, tmp_path):
+    code, out, err = run_cli("sweep", "-p", "c=0", "--out", str(tmp_path))
     assert code == 2
     assert err == "afc-mujoco: error: parameter 'c': 0.0 is not allowed: c must be a positive finite number, got 0.0\n"
     path = tmp_path / "bad.toml"
     path.write_text("[grid]\nintegrator = 'rk5'\n")
-    code, _, err = invoke(monkeypatch, capsys, "sweep", str(path), "--out", str(tmp_path))
+    code, _, err = run_cli("sweep", str(path), "--out", str(tmp_path))
     assert code == 2 and err.count("\n") == 1 and "'rk5' is not one of" in err
     assert not (tmp_path / "results.csv").exists()
-    code, _, err = invoke(monkeypatch, capsys, "sweep", "--out", str(tmp_path))
+    code, _, err = run_cli("sweep", "--out", str(tmp_path))
     assert code == 2 and err == ("afc-mujoco: error: nothing to sweep: give a TOML file and/or -p NAME=VALUES "
                                  "(see --list-parameters)\n")
-    code, _, err = invoke(monkeypatch, capsys, "sweep", "--resume", "--out", str(tmp_path / "none"))
+    code, _, err = run_cli("sweep", "--resume", "--out", str(tmp_path / "none"))
     assert code == 2 and "no sweep to resume in" in err
 
 
-def test_sweep_command_lists_parameters(monkeypatch, capsys):
-    code, out, _ = invoke(monkeypatch, capsys, "sweep", "--list-parameters")
+def test_sweep_command_lists_parameters(run_cli):
+    code, out, _ = run_cli("sweep", "--list-parameters")
     assert code == 0
     for name in PARAMETERS:
         assert name in out
