@@ -9,10 +9,12 @@ from enum import Enum
 from pathlib import Path
 from typing import Annotated
 
+import mujoco
 import typer
 from rich.console import Console
 from rich.table import Table
 
+from afc_mujoco import __version__
 from afc_mujoco.bench import RunReport, bench_scenarios, run_scenarios, table_rows, write_results
 from afc_mujoco.controllers import AFCGains, PDGains
 from afc_mujoco.disturbances import ConstantTorque, Disturbance, HarmonicForce, Spring
@@ -29,8 +31,23 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    rich_markup_mode=None,  # help texts hold units in square brackets, not markup
 )
 console = Console(width=110) if not sys.stdout.isatty() else Console()
+
+
+def _print_version(value: bool) -> None:
+    if value:
+        print(f"afc-mujoco {__version__} (mujoco {mujoco.__version__})")
+        raise typer.Exit()
+
+
+@app.callback()
+def _main_options(
+    version: Annotated[bool, typer.Option(
+        "--version", callback=_print_version, is_eager=True, help="Print the version and exit.")] = False,
+) -> None:
+    """Active Force Control vs PD on the Mailah-Hewit-Meeran two-link arm, simulated in MuJoCo."""
 
 Integrator = Enum("Integrator", {name: name for name in INTEGRATORS}, type=str)  # type: ignore[misc]
 
@@ -206,6 +223,9 @@ def main() -> None:
         sys.exit(130)
     except typer.TyperException as error:  # click's usage errors: bad option names and values
         message = error.format_message() if hasattr(error, "format_message") else str(error)
-        print(f"afc-mujoco: error: {message}", file=sys.stderr)
+        if type(error).__name__ == "NoArgsIsHelpError":  # bare `afc-mujoco`: the message is the help
+            print(message)
+        else:
+            print(f"afc-mujoco: error: {message}", file=sys.stderr)
         sys.exit(getattr(error, "exit_code", 2))
     sys.exit(code if isinstance(code, int) else 0)
