@@ -8,19 +8,10 @@ from pathlib import Path
 from typing import Any
 
 from afc_mujoco.controllers import AFCGains, PDGains
-from afc_mujoco.disturbances import ConstantTorque, Disturbance, HarmonicForce, Spring
-from afc_mujoco.paper import DISTURBANCE_CASES, Claim, check_claims
+from afc_mujoco.paper import DISTURBANCE_CASES, PAPER_DISTURBANCES, Claim, check_claims
 from afc_mujoco.results import case_record, versions, write_json
 from afc_mujoco.scenario import Scenario, SimulationSettings
 from afc_mujoco.simulation import ScenarioResult, simulate
-
-PAPER_DISTURBANCES: dict[str, tuple[Disturbance, ...]] = {
-    "none": (),
-    "torque": (ConstantTorque(),),
-    "spring": (Spring(),),
-    "harmonic": (HarmonicForce(),),
-}
-
 
 def bench_scenarios(afc: AFCGains, pd: PDGains, simulation: SimulationSettings) -> list[Scenario]:
     """The eight cases of Table 1 with the given controllers and settings."""

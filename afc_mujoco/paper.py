@@ -1,8 +1,13 @@
-"""The paper's Table 1 (mean track error [m]) and its qualitative claims."""
+"""The paper's experiment: its four disturbance cases, Table 1 (mean track error [m]), its claims."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+
+from afc_mujoco.controllers import AFCGains, PDGains
+from afc_mujoco.disturbances import ConstantTorque, Disturbance, HarmonicForce, Spring
+from afc_mujoco.path import CirclePath
+from afc_mujoco.scenario import Scenario
 
 TABLE_1_MEAN_ERROR_M: dict[tuple[str, str], float] = {
     ("afc", "none"): 0.000298,
@@ -15,6 +20,13 @@ TABLE_1_MEAN_ERROR_M: dict[tuple[str, str], float] = {
     ("pd", "harmonic"): 0.00574,
 }
 DISTURBANCE_CASES = ("none", "torque", "spring", "harmonic")
+PAPER_DISTURBANCES: dict[str, tuple[Disturbance, ...]] = {
+    "none": (),
+    "torque": (ConstantTorque(),),
+    "spring": (Spring(),),
+    "harmonic": (HarmonicForce(),),
+}
+PAPER_PAYLOAD_KG = 0.1
 AFC_MAX_MEAN_ERROR_M = 0.001  # "AFC stays below 1 mm in every case"
 PD_OVER_AFC_UNDER_TORQUE = 5.0  # PD "worst under the constant torque": at least this many times AFC
 
@@ -43,3 +55,23 @@ def check_claims(mean_error_m: dict[tuple[str, str], float | None]) -> list[Clai
                 else f"PD worse than AFC ({case})")
         claims.append(Claim(text, afc is not None and (pd is None or pd > factor * afc)))
     return claims
+
+
+def paper_mean_error_m(scenario: Scenario) -> float | None:
+    """Table 1's mean track error [m] for a scenario that is one of the paper's eight cases, else None.
+
+    A case is the paper's when its arm, path, disturbance and gains are the paper's. What the
+    paper does not fix stays free: c, feed-forward, the controller's inertia model and the
+    numerics (step, integrator, duration).
+    """
+    gains = scenario.controller
+    if isinstance(gains, AFCGains):
+        paper = AFCGains()
+        same_gains = (gains.kp, gains.kd, gains.kc) == (paper.kp, paper.kd, paper.kc)
+    else:
+        same_gains = gains == PDGains()
+    case = scenario.disturbance_name
+    paper_arm = scenario.payload_mass_kg in (None, PAPER_PAYLOAD_KG) and scenario.path == CirclePath()
+    if not (same_gains and paper_arm and PAPER_DISTURBANCES.get(case) == scenario.disturbances):
+        return None
+    return TABLE_1_MEAN_ERROR_M[(scenario.controller_name, case)]

@@ -12,7 +12,7 @@ from typing import Any
 import mujoco
 
 from afc_mujoco import __version__
-from afc_mujoco.paper import TABLE_1_MEAN_ERROR_M
+from afc_mujoco.paper import paper_mean_error_m
 from afc_mujoco.simulation import ScenarioResult
 
 
@@ -86,7 +86,5 @@ def case_record(result: ScenarioResult) -> dict[str, Any]:
         "mean_error_m": metrics.mean_error_m if metrics else None,
         "rms_error_m": metrics.rms_error_m if metrics else None,
         "max_error_m": metrics.max_error_m if metrics else None,
-        "paper_mean_error_m": TABLE_1_MEAN_ERROR_M.get(
-            (scenario.controller_name, scenario.disturbance_name)
-        ),
+        "paper_mean_error_m": paper_mean_error_m(scenario),
     }

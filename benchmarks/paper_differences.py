@@ -10,9 +10,8 @@ that the linearised discrete loop predicts (afc_mujoco.analysis). README.md quot
 from __future__ import annotations
 
 from afc_mujoco.analysis import c_bound_along_path, critical_c, path_inertia
-from afc_mujoco.bench import PAPER_DISTURBANCES
 from afc_mujoco.controllers import AFCGains, PDGains
-from afc_mujoco.paper import DISTURBANCE_CASES, TABLE_1_MEAN_ERROR_M
+from afc_mujoco.paper import DISTURBANCE_CASES, PAPER_DISTURBANCES, TABLE_1_MEAN_ERROR_M
 from afc_mujoco.path import CirclePath
 from afc_mujoco.scenario import Scenario, SimulationSettings
 from afc_mujoco.simulation import simulate

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import mujoco
 
-from afc_mujoco.bench import PAPER_DISTURBANCES
+from afc_mujoco.paper import PAPER_DISTURBANCES
 from afc_mujoco.controllers import AFCGains
 from afc_mujoco.executors import DEFAULT_BATCH_SIZE, Batch, LocalExecutor, largest_first, plan_batches
 from afc_mujoco.scenario import Scenario, SimulationSettings

@@ -101,3 +101,18 @@ def test_run_combines_disturbances_with_their_parameters(run_cli, tmp_path: Path
         "harmonic": {"amplitude_n": 4.0, "frequency_rad_s": 6.0, "direction": [1.0, 0.0]},
     }
     assert case["paper_mean_error_m"] is None and case["stable"]
+
+
+@pytest.mark.parametrize("args", [
+    ["--controller", "pd", "--kp", "500"],
+    ["--controller", "pd", "--harmonic-amplitude", "30"],
+    ["--controller", "afc", "--kc", "0.5"],
+])
+def test_paper_value_only_for_the_papers_own_case(run_cli, tmp_path: Path, args: list[str]) -> None:
+    base = ["run", *SHORT, "--disturbance", "harmonic", "--out"]
+    assert run_cli(*base, str(tmp_path / "paper"), "--controller", args[1])[0] == 0
+    (paper_case,) = json.loads((tmp_path / "paper" / "results.json").read_text())["cases"]
+    assert paper_case["paper_mean_error_m"] == TABLE_1_MEAN_ERROR_M[(args[1], "harmonic")]
+    assert run_cli(*base, str(tmp_path / "other"), *args)[0] == 0
+    (other,) = json.loads((tmp_path / "other" / "results.json").read_text())["cases"]
+    assert other["paper_mean_error_m"] is None
