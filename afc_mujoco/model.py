@@ -7,6 +7,7 @@ one `mj_step` advances every scenario of the batch at once.
 
 from __future__ import annotations
 
+import functools
 import importlib.resources
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,6 +34,12 @@ def arm_model_path() -> Path:
 def load_arm_model() -> mujoco.MjModel:
     """The single arm as written in the MJCF file."""
     return mujoco.MjModel.from_xml_path(str(arm_model_path()))
+
+
+@functools.cache
+def nominal_payload_mass_kg() -> float:
+    """The payload mass the MJCF file gives [kg]: what a scenario without its own payload simulates."""
+    return float(load_arm_model().body("payload").mass[0])
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -71,7 +71,7 @@ def paper_mean_error_m(scenario: Scenario) -> float | None:
     else:
         same_gains = gains == PDGains()
     case = scenario.disturbance_name
-    paper_arm = scenario.payload_mass_kg in (None, PAPER_PAYLOAD_KG) and scenario.path == CirclePath()
+    paper_arm = scenario.parameters()["payload_mass_kg"] == PAPER_PAYLOAD_KG and scenario.path == CirclePath()
     if not (same_gains and paper_arm and PAPER_DISTURBANCES.get(case) == scenario.disturbances):
         return None
     return TABLE_1_MEAN_ERROR_M[(scenario.controller_name, case)]

@@ -13,7 +13,8 @@ from typing import Any
 import mujoco
 
 from afc_mujoco.controllers import INERTIA_MODELS, AFCGains, PDGains
-from afc_mujoco.disturbances import Disturbance
+from afc_mujoco.disturbances import ConstantTorque, Disturbance, HarmonicForce, Spring
+from afc_mujoco.model import nominal_payload_mass_kg
 from afc_mujoco.path import CirclePath
 
 INTEGRATORS: dict[str, mujoco.mjtIntegrator] = {
@@ -76,10 +77,7 @@ class Scenario:
         if self.payload_mass_kg is not None:
             _require_finite_at_least_zero("payload mass", self.payload_mass_kg)
         for dist in self.disturbances:
-            for key, value in asdict(dist).items():
-                for number in value if isinstance(value, tuple) else (value,):
-                    if not math.isfinite(number):
-                        raise ScenarioError(f"{dist.kind} {key} must be finite, got {number}")
+            _check_disturbance(dist)
         kinds = [d.kind for d in self.disturbances]
         if len(set(kinds)) != len(kinds):
             raise ScenarioError("each disturbance kind may be given once per scenario")
@@ -108,8 +106,38 @@ class Scenario:
             "disturbances": {d.kind: _plain(asdict(d)) for d in self.disturbances},
             "simulation": asdict(self.simulation),
             "path": _plain(asdict(self.path)),
-            "payload_mass_kg": self.payload_mass_kg,
+            "payload_mass_kg": self.payload_mass_kg if self.payload_mass_kg is not None
+            else nominal_payload_mass_kg(),
         }
+
+
+# Bounds that keep every number MuJoCo sees finite (far beyond anything a 0.55 kg arm meets).
+MAX_DISTURBANCE_TORQUE_NM = 1e4
+MAX_DISTURBANCE_FORCE_N = 1e4
+MAX_SPRING_STIFFNESS_N_PER_M = 1e5
+
+
+def _check_disturbance(dist: Disturbance) -> None:
+    """Finite values, non-negative stiffness and frequency, magnitudes within the bounds above."""
+    for key, value in asdict(dist).items():
+        for number in value if isinstance(value, tuple) else (value,):
+            if not math.isfinite(number):
+                raise ScenarioError(f"{dist.kind} {key} must be finite, got {number}")
+    if isinstance(dist, ConstantTorque):
+        _require_at_most("torque", max(abs(t) for t in dist.torque_nm), MAX_DISTURBANCE_TORQUE_NM, "N m")
+    elif isinstance(dist, HarmonicForce):
+        _require_at_most("harmonic amplitude", abs(dist.amplitude_n), MAX_DISTURBANCE_FORCE_N, "N")
+        _require_finite_at_least_zero("harmonic frequency", dist.frequency_rad_s)
+        if math.hypot(*dist.direction) == 0.0:
+            raise ScenarioError("harmonic direction must not be the zero vector")
+    elif isinstance(dist, Spring):
+        _require_finite_at_least_zero("spring stiffness", dist.stiffness_n_per_m)
+        _require_at_most("spring stiffness", dist.stiffness_n_per_m, MAX_SPRING_STIFFNESS_N_PER_M, "N/m")
+
+
+def _require_at_most(name: str, value: float, bound: float, unit: str) -> None:
+    if value > bound:
+        raise ScenarioError(f"{name} must be at most {bound:g} {unit} in magnitude, got {value:g}")
 
 
 def _plain(values: dict[str, Any]) -> dict[str, Any]:

@@ -116,3 +116,14 @@ def test_paper_value_only_for_the_papers_own_case(run_cli, tmp_path: Path, args:
     assert run_cli(*base, str(tmp_path / "other"), *args)[0] == 0
     (other,) = json.loads((tmp_path / "other" / "results.json").read_text())["cases"]
     assert other["paper_mean_error_m"] is None
+
+
+def test_results_give_the_simulated_payload_and_reject_bad_disturbances(run_cli, tmp_path: Path) -> None:
+    assert run_cli("run", *SHORT, "--out", str(tmp_path))[0] == 0
+    (case,) = json.loads((tmp_path / "results.json").read_text())["cases"]
+    assert case["parameters"]["payload_mass_kg"] == 0.1  # the MJCF's, stated rather than null
+    for args in (["--disturbance", "spring", "--spring-stiffness", "-5"],
+                 ["--disturbance", "harmonic", "--harmonic-frequency", "-1"],
+                 ["--disturbance", "torque", "--torque-nm", "1e300", "0"]):
+        code, _, err = run_cli("run", *SHORT, *args, "--out", str(tmp_path / "bad"))
+        assert code == 2 and len(err.strip().splitlines()) == 1
