@@ -400,7 +400,7 @@ def _check_values(parameter: Parameter, values: Sequence[Value]) -> None:
     elif parameter.applies_to != "all":
         probe["disturbance"] = parameter.applies_to
     for value in values:
-        if parameter.name in ("timestep_s", "duration_s"):
+        if parameter.name in ("timestep_s", "duration_s") and isinstance(value, float) and value > 0:
             other = "duration_s" if parameter.name == "timestep_s" else "timestep_s"
             probe[other] = value  # check the value's own domain, not its pairing with the default
         try:
@@ -446,8 +446,11 @@ def _grid_from_toml(table: Any, where: str) -> Grid:
     axes = []
     for key, raw in table.items():
         parameter = _parameter(key, f"{where}[grid] ")
-        values = _unique(_toml_values(parameter, raw))
-        _check_values(parameter, values)
+        try:
+            values = _unique(_toml_values(parameter, raw))
+            _check_values(parameter, values)
+        except SweepError as error:
+            raise SweepError(f"{where}[grid] {error}") from None
         axes.append((parameter.name, values))
     return Grid(tuple(axes))
 
@@ -464,7 +467,9 @@ def load_spec_file(path: Path) -> SweepSpec:
     unknown = set(data) - {"grid", "figures"}
     if unknown:
         raise SweepError(f"{where}unknown table or key '{sorted(unknown)[0]}' (known: grid, figures)")
-    raw_grids = data.get("grid", {})
+    if "grid" not in data:
+        raise SweepError(f"{where}no [grid] table: nothing to sweep")
+    raw_grids = data["grid"]
     tables = raw_grids if isinstance(raw_grids, list) else [raw_grids]
     grids = tuple(_grid_from_toml(t, where) for t in tables) or (Grid(()),)
     figures = _figures_from_toml(data["figures"], where) if "figures" in data else FigureSpec()

@@ -144,21 +144,22 @@ def test_toml_file_grids_and_figures(tmp_path):
 
 @pytest.mark.parametrize(("text", "message"), [
     ("[grid]\ncc = 1\n", "[grid] unknown parameter 'cc' (did you mean 'c'?)"),
-    ("[grid]\nc = -1\n", "parameter 'c': -1.0 is not allowed: c must be a positive finite number, got -1.0"),
-    ("[grid]\nc = true\n", "parameter 'c': True is not a number"),
-    ("[grid]\nc = []\n", "parameter 'c': empty list"),
+    ("[grid]\nc = -1\n", "[grid] parameter 'c': -1.0 is not allowed: c must be a positive finite number, got -1.0"),
+    ("[grid]\nc = true\n", "[grid] parameter 'c': True is not a number"),
+    ("[grid]\nc = []\n", "[grid] parameter 'c': empty list"),
     ("[grid]\nc = { start = 1, stop = 2 }\n",
-     "parameter 'c': a range table needs start, stop, count (and optionally spacing)"),
+     "[grid] parameter 'c': a range table needs start, stop, count (and optionally spacing)"),
     ("[grids]\nc = 1\n", "unknown table or key 'grids' (known: grid, figures)"),
-    ("[figures]\nheatmap = [\"c\"]\n", "[figures] heatmap must be a pair of parameter names, got ['c']"),
+    ("", "no [grid] table: nothing to sweep"),
+    ("[grid]\nc = 1\n[figures]\nheatmap = [\"c\"]\n", "[figures] heatmap must be a pair of parameter names, got ['c']"),
     ("[grid\n", "not valid TOML: "),
 ])
-def test_toml_errors_name_the_key_and_the_value(tmp_path, text, message):
+def test_toml_errors_name_the_file_the_key_and_the_value(tmp_path, text, message):
     path = tmp_path / "bad.toml"
     path.write_text(text)
     with pytest.raises(SweepError) as error:
         load_spec_file(path)
-    assert str(error.value).startswith(f"sweep file '{path}': " + message) or str(error.value) == message
+    assert str(error.value).startswith(f"sweep file '{path}': " + message)
 
 
 # --- batches ------------------------------------------------------------------------------------
@@ -401,3 +402,15 @@ def test_batch_objects_report_their_arm_steps():
     spec = build_spec(params=["c=0.5,0.8", "duration_s=0.5"])
     scenarios = scenarios_of(spec.points())
     assert Batch(0, (0, 1), tuple(scenarios)).arm_steps == 1000
+
+
+@pytest.mark.parametrize(("option", "message"), [
+    ("duration_s=0", "parameter 'duration_s': 0.0 is not allowed: duration must be a positive finite number"),
+    ("timestep_s=0", "parameter 'timestep_s': 0.0 is not allowed: timestep must be a positive finite number"),
+])
+def test_step_and_duration_errors_name_their_own_parameter(option, message):
+    from afc_mujoco.sweep import parse_param_option
+
+    with pytest.raises(SweepError) as error:
+        parse_param_option(option)
+    assert str(error.value).startswith(message)
