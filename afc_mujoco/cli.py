@@ -19,9 +19,10 @@ from afc_mujoco.bench import RunReport, bench_scenarios, run_scenarios, table_ro
 from afc_mujoco.controllers import AFCGains, PDGains
 from afc_mujoco.disturbances import ConstantTorque, Disturbance, HarmonicForce, Spring
 from afc_mujoco.figures import ReportError, write_report
-from afc_mujoco.recording import RECORDING_FILE, ViewerError, viewer_command, write_recording
+from afc_mujoco.recording import RECORDING_FILE, StreamedRecording, ViewerError, viewer_command
 from afc_mujoco.results import OutputError, prepare_output_dir
 from afc_mujoco.scenario import INTEGRATORS, Scenario, ScenarioError, SimulationSettings
+from afc_mujoco.simulation import simulate
 from afc_mujoco.executors import ClusterError
 from afc_mujoco.sweep import SweepError
 from afc_mujoco.sweep_cli import sweep as sweep_command
@@ -83,11 +84,19 @@ def _settings(timestep: float, integrator: Integrator, duration: float) -> Simul
     return SimulationSettings(timestep_s=timestep, integrator=integrator.value, duration_s=duration)
 
 
-def _record(report: RunReport, out: Path, command: str) -> None:
-    """Write the run's recording into out and say where it is."""
-    start = time.perf_counter()
-    path = write_recording(out / RECORDING_FILE, report.results, command=command)
-    console.print(f"wrote {path} ({time.perf_counter() - start:.2f} s); open it with `afc-mujoco view {out}`")
+def _run_recorded(scenarios: list[Scenario], out: Path, command: str, *, record: bool) -> RunReport:
+    """Simulate; with record, write out/recording.rrd in a second process while the batch runs."""
+    if not record:
+        return run_scenarios(scenarios)
+    with StreamedRecording(out / RECORDING_FILE, scenarios, command=command) as recording:
+        start = time.perf_counter()
+        results = simulate(scenarios, on_block=recording.add)
+        report = RunReport(results=results, wall_time_s=time.perf_counter() - start)
+        finishing = time.perf_counter()
+        path = recording.finish(results)
+    console.print(f"wrote {path} ({time.perf_counter() - finishing:.2f} s after the simulation); "
+                  f"open it with `afc-mujoco view {out}`")
+    return report
 
 
 def _print_report(report: RunReport, *, claims: bool) -> bool:
@@ -125,9 +134,7 @@ def bench(
     afc = AFCGains(c=c, kc=kc, feedforward=feedforward)
     scenarios = bench_scenarios(afc, PDGains(), settings)
     out = prepare_output_dir(out)
-    report = run_scenarios(scenarios, keep_traces=record)
-    if record:
-        _record(report, out, "bench")
+    report = _run_recorded(scenarios, out, "bench", record=record)
     write_results(report, out, claims=True)
     holds = _print_report(report, claims=True)
     console.print(f"wrote {out / 'results.json'} ({report.wall_time_s:.2f} s wall)")
@@ -179,9 +186,7 @@ def run(
         disturbances.append(Spring(stiffness_n_per_m=stiffness, anchor_m=anchor))
     scenario = Scenario(controller=gains, disturbances=tuple(disturbances), simulation=settings)
     out = prepare_output_dir(out)
-    report = run_scenarios([scenario], keep_traces=record)
-    if record:
-        _record(report, out, "run")
+    report = _run_recorded([scenario], out, "run", record=record)
     write_results(report, out, claims=False)
     _print_report(report, claims=False)
     console.print(f"wrote {out / 'results.json'} ({report.wall_time_s:.2f} s wall)")

@@ -44,12 +44,17 @@ failure or an interruption never leaves a file under the final name.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import os
+import pickle
+import queue
 import shutil
+import signal
+import subprocess
 import sys
+import tempfile
+import threading
 import warnings
 from collections import defaultdict
 from collections.abc import Sequence
@@ -67,7 +72,7 @@ from afc_mujoco.model import ArmVariant, build_batch, load_arm_model
 from afc_mujoco.paper import DISTURBANCE_CASES
 from afc_mujoco.results import OutputError, case_record, create_temporary, versions
 from afc_mujoco.scenario import Scenario
-from afc_mujoco.simulation import ScenarioResult, Traces
+from afc_mujoco.simulation import ScenarioResult, TraceBlock
 
 RECORDING_FILE = "recording.rrd"
 APPLICATION_ID = "afc_mujoco"
@@ -112,18 +117,18 @@ def documented_paths(scenario: Scenario) -> list[str]:
 
 # --- derived series: only a simulation knows them -------------------------------------------------
 
-def true_disturbance(scenario: Scenario, traces: Traces, kinematics: TwoLinkKinematics) -> np.ndarray:
-    """Td (n, 2) [N m] at the joints during each step: constant torque + Jᵀ (harmonic + spring force).
+def true_disturbance(scenario: Scenario, q: np.ndarray, time_s: np.ndarray,
+                     kinematics: TwoLinkKinematics) -> np.ndarray:
+    """Td (k, 2) [N m] at the joints: constant torque + Jᵀ (harmonic + spring force), at instants
+    time_s (k,) [s] and angles q (k, 2).
 
-    Evaluated at t_0 … t_{n-1} and the angles at those instants, as the simulation holds the
-    harmonic force over each step.
+    The recording evaluates it at t_0 … t_{n-1} and the angles at those instants, as the
+    simulation holds the harmonic force over each step.
     """
     disturbances = DisturbanceSet([scenario.disturbances])
-    n = len(traces.time_s) - 1
     if not disturbances.has_force and not disturbances.spring_stiffness.any():
-        return np.broadcast_to(disturbances.joint_torque_nm[0], (n, 2))  # joint_torque's value, without Jᵀ·0
-    q = np.ascontiguousarray(traces.q[:-1, None, :])  # (n, 1, 2)
-    return disturbances.joint_torque(kinematics, q, traces.time_s[:-1])[:, 0]
+        return np.broadcast_to(disturbances.joint_torque_nm[0], (len(time_s), 2))  # joint_torque's value, without Jᵀ·0
+    return disturbances.joint_torque(kinematics, np.ascontiguousarray(q[:, None, :]), time_s)[:, 0]
 
 
 def plant_inertia_diagonal(scenario: Scenario, q: np.ndarray) -> np.ndarray:
@@ -176,15 +181,16 @@ class _InertiaDiagonalOfElbow:
 def write_recording(path: Path, results: Sequence[ScenarioResult], *, command: str) -> Path:
     """Write the results' traces (simulated with keep_traces=True) and the default layout to path.
 
-    command: the command that produced the run, stored as a property. Raise OutputError, with
-    no file left under path nor beside it, when the file cannot be written.
+    All in this process, after the run; `StreamedRecording` writes the same file while the run
+    goes on. command: the command that produced the run, stored as a property. Raise OutputError,
+    with no file left under path nor beside it, when the file cannot be written.
     """
     import rerun as rr  # a heavy import (about 0.4 s): only when recording
 
     if not results or any(r.traces is None for r in results):
         raise ValueError("recording needs traces: simulate(..., keep_traces=True)")
-    if len({(r.scenario.path, r.scenario.simulation) for r in results}) > 1:
-        raise ValueError("one recording holds scenarios of one path and one simulation setting")
+    scenarios = [r.scenario for r in results]
+    _check_one_file(scenarios)
     temporary = create_temporary(path, "recording")
     rec = rr.RecordingStream(APPLICATION_ID)
     try:
@@ -192,21 +198,12 @@ def write_recording(path: Path, results: Sequence[ScenarioResult], *, command: s
             rec.save(temporary)
         except RuntimeError as error:
             raise OutputError(f"cannot write recording '{path}': {error}") from None
-        rec.send_blueprint(blueprint([r.scenario for r in results]), make_active=True, make_default=True)
-        rec.send_recording_name(f"afc-mujoco {command}")
-        rec.send_property("run", rr.AnyValues(command=command, **versions()))
-        kinematics = TwoLinkKinematics.from_model(load_arm_model())
-        columns = _Columns(results[0].traces.time_s)  # type: ignore[union-attr]
-        _log_reference(rec, results[0].traces, columns)
-        for result in results:
-            _log_case(rec, result, kinematics, columns)
+        log = _Log(rec, scenarios)
+        log.start(command, versions())
+        log.rows(_Rows.of_results(results))
+        log.end([case_record(r) for r in results])
         rec.disconnect()  # flushes and closes the file
-        if temporary.stat().st_size == 0:
-            raise OutputError(f"cannot write recording '{path}': nothing was written")
-        try:
-            os.replace(temporary, path)
-        except OSError as error:
-            raise OutputError(f"cannot write recording '{path}': {error.strerror or error}") from None
+        _commit(temporary, path)
     except BaseException:
         rec.disconnect()
         temporary.unlink(missing_ok=True)
@@ -214,26 +211,174 @@ def write_recording(path: Path, results: Sequence[ScenarioResult], *, command: s
     return path
 
 
-class _Columns:
-    """Time columns and series styles shared by the cases of one file (built once, reused).
+def _check_one_file(scenarios: Sequence[Scenario]) -> None:
+    if len({(s.path, s.simulation) for s in scenarios}) != 1:
+        raise ValueError("one recording holds scenarios of one path and one simulation setting")
 
-    time_s: the file's timeline t_0 … t_n [s]; every case's samples are a prefix of it.
+
+def _commit(temporary: Path, path: Path) -> None:
+    """Rename the written temporary file to path; OutputError if it is empty or cannot be renamed."""
+    if temporary.stat().st_size == 0:
+        raise OutputError(f"cannot write recording '{path}': nothing was written")
+    try:
+        os.replace(temporary, path)
+    except OSError as error:
+        raise OutputError(f"cannot write recording '{path}': {error.strerror or error}") from None
+
+
+@dataclass(frozen=True)
+class _CaseRows:
+    """One case's rows of a `_Rows`: states (S,) and inputs (I,), none after a divergence."""
+
+    q: np.ndarray  # (S, 2) [rad]
+    error_m: np.ndarray  # (S,) [m]
+    current_a: np.ndarray  # (I, 2) [A]
+    torque_measured_nm: np.ndarray  # (I, 2) [N m]
+    disturbance_estimate_nm: np.ndarray | None  # (I, 2) AFC's Td*; None for PD
+    inertia_estimate: np.ndarray | None  # (I, 2) [kg m^2]; None for PD
+
+    @staticmethod
+    def cut(scenario: Scenario, diverged_at_s: float | None, start: int, q: np.ndarray, error_m: np.ndarray,
+            current_a: np.ndarray, torque_nm: np.ndarray, estimate_nm: np.ndarray | None,
+            inertia: np.ndarray | None) -> _CaseRows:
+        """The rows from step `start` on that the case simulated: up to its last state before a divergence.
+
+        A diverged arm is frozen at rest with zero error; logging that would look like tracking.
+        Diverged at step d, the states before d and the inputs before d−1 are kept (at least t_0).
+        """
+        keep = math.inf if diverged_at_s is None else max(1, round(diverged_at_s / scenario.simulation.timestep_s))
+        states, inputs = int(min(len(q), max(0, keep - start))), int(min(len(current_a), max(0, keep - 1 - start)))
+        afc = scenario.controller_name == "afc" and estimate_nm is not None and inertia is not None
+        return _CaseRows(q=q[:states], error_m=error_m[:states], current_a=current_a[:inputs],
+                         torque_measured_nm=torque_nm[:inputs],
+                         disturbance_estimate_nm=estimate_nm[:inputs] if afc else None,  # type: ignore[index]
+                         inertia_estimate=inertia[:inputs] if afc else None)  # type: ignore[index]
+
+
+@dataclass(frozen=True)
+class _Rows:
+    """Rows start, start+1, … of every case of a file (in the file's order): what one logging pass sends.
+
+    Reference and timeline: S rows (states t_start …); each case: up to S states and I inputs.
     """
 
-    def __init__(self, time_s: np.ndarray) -> None:
-        self.time_s = time_s
-        self.times: dict[tuple[int, int], Any] = {}
-        self.styles: dict[tuple[str, str], Any] = {}
+    start: int
+    time_s: np.ndarray  # (S,) [s]
+    q_desired: np.ndarray  # (S, 2) [rad]
+    end_point_desired: np.ndarray  # (S, 2) [m]
+    cases: list[_CaseRows]
 
-    def time(self, samples: int, stride: int = 1) -> Any:
-        """The time column of the first `samples` instants, every `stride`-th."""
+    @staticmethod
+    def of_results(results: Sequence[ScenarioResult]) -> _Rows:
+        """Every row of the results' traces."""
+        traces = [r.traces for r in results]
+        first = traces[0]
+        assert first is not None
+        cases = [_CaseRows.cut(r.scenario, r.diverged_at_s, 0, t.q, t.error_m, t.current_a, t.torque_measured_nm,
+                               t.disturbance_estimate_nm, t.inertia_estimate)
+                 for r, t in zip(results, traces, strict=True) if t is not None]
+        return _Rows(start=0, time_s=first.time_s, q_desired=first.q_desired,
+                     end_point_desired=first.end_point_desired, cases=cases)
+
+    @staticmethod
+    def of_blocks(blocks: list[dict[str, Any]], scenarios: Sequence[Scenario]) -> _Rows:
+        """The rows of consecutive TraceBlocks (as `StreamedRecording.add` sends them), joined."""
+        last = blocks[-1]
+        if len(blocks) == 1:
+            block = last
+        else:
+            block = {name: np.concatenate([b[name] for b in blocks]) for name in _BLOCK_ARRAYS}
+        cases: list[_CaseRows | None] = [None] * len(scenarios)
+        start = blocks[0]["start"]
+        for arm, index in enumerate(last["scenarios"]):  # the divergences as far as the run got
+            cases[index] = _CaseRows.cut(
+                scenarios[index], last["diverged_at_s"][arm], start, block["q"][:, arm], block["error_m"][:, arm],
+                block["current_a"][:, arm], block["torque_measured_nm"][:, arm],
+                block["disturbance_estimate_nm"][:, arm], block["inertia_estimate"][:, arm])
+        if any(c is None for c in cases):
+            raise ValueError("the blocks do not hold every scenario of the recording")
+        return _Rows(start=start, time_s=block["time_s"], q_desired=block["q_desired"],
+                     end_point_desired=block["end_point_desired"], cases=cases)  # type: ignore[arg-type]
+
+
+# The TraceBlock fields a recording uses (not qd), in what StreamedRecording sends.
+_BLOCK_ARRAYS = ("time_s", "q", "q_desired", "end_point_desired", "error_m", "current_a", "torque_measured_nm",
+                 "disturbance_estimate_nm", "inertia_estimate")
+
+
+class _Log:
+    """What one file receives, in three parts: the start (layout, properties, styles of the plane),
+    rows of every case as whole columns (once, or block after block), and the end (each case's
+    info and the static paths, which need every row).
+    """
+
+    def __init__(self, rec: Any, scenarios: Sequence[Scenario]) -> None:
+        self.rec = rec
+        self.scenarios = list(scenarios)
+        self.kinematics = TwoLinkKinematics.from_model(load_arm_model())
+        timestep_s = self.scenarios[0].simulation.timestep_s
+        self.arm_stride = max(1, round(1.0 / (ARM_RATE_HZ * timestep_s)))
+        self.styles: dict[tuple[str, str], Any] = {}
+        self.styled: set[str] = set()  # entities whose style is logged (with their first rows)
+        self.end_points: list[list[np.ndarray]] = [[] for _ in self.scenarios]  # for plane/actual
+        self.desired: list[np.ndarray] = []
+
+    def start(self, command: str, versions: dict[str, str]) -> None:
+        """The layout, the run's properties and the static parts of the plane."""
         import rerun as rr
 
-        if (samples, stride) not in self.times:
-            self.times[samples, stride] = rr.TimeColumn(TIMELINE, duration=self.time_s[:samples:stride])
-        return self.times[samples, stride]
+        rec = self.rec
+        rec.send_blueprint(blueprint(self.scenarios), make_active=True, make_default=True)
+        rec.send_recording_name(f"afc-mujoco {command}")
+        rec.send_property("run", rr.AnyValues(command=command, **versions))
+        flip = rr.Transform3D(scale=[1.0, -1.0, 1.0])
+        rec.log(f"{REFERENCE}/plane", flip, static=True, strict=True)
+        for scenario in self.scenarios:
+            root, color = case_path(scenario), CONTROLLER_COLORS[scenario.controller_name]
+            rec.log(f"{root}/plane", flip, static=True, strict=True)
+            rec.log(f"{root}/plane/arm", rr.LineStrips2D.from_fields(colors=[color], radii=rr.Radius.ui_points(2.0)),
+                    static=True, strict=True)
+            if scenario.controller_name == "afc":
+                _InertiaDiagonalOfElbow.of(scenario.payload_mass_kg)  # fitted now, not with the last rows
+
+    def rows(self, rows: _Rows) -> None:
+        """Rows of every case (and of the reference) as whole columns."""
+        columns = _Columns(rows.time_s)
+        self.desired.append(rows.end_point_desired)
+        self.series(f"{REFERENCE}/joints/angle_rad", "reference", "", columns.time(len(rows.time_s)), rows.q_desired)
+        for i, (scenario, case) in enumerate(zip(self.scenarios, rows.cases, strict=True)):
+            self.end_points[i].append(_log_case(self, scenario, case, rows, columns))
+
+    def end(self, records: Sequence[dict[str, Any]]) -> None:
+        """Each case's parameters and metrics (records as results.json has them) and the static paths."""
+        import rerun as rr
+
+        rec = self.rec
+        desired = np.concatenate(self.desired)
+        rec.log(f"{REFERENCE}/plane/desired", rr.LineStrips2D([desired], colors=[DESIRED_COLOR],
+                                                              radii=rr.Radius.ui_points(2.5), labels=["desired"]),
+                static=True, strict=True)
+        for scenario, record, end_points in zip(self.scenarios, records, self.end_points, strict=True):
+            root, controller = case_path(scenario), scenario.controller_name
+            rec.log(f"{root}/info", rr.TextDocument(_info_markdown(record), media_type="text/markdown"),
+                    rr.AnyValues(**_info_values(record)), static=True, strict=True)
+            actual = rr.LineStrips2D([np.concatenate(end_points)], colors=[CONTROLLER_COLORS[controller]],
+                                     radii=rr.Radius.ui_points(0.75), labels=[controller.upper()])
+            rec.log(f"{root}/plane/actual", actual, static=True, strict=True)
+
+    def series(self, entity: str, name: str, controller: str, index: Any, values: np.ndarray) -> None:
+        """Scalar rows of one entity; its style (static) with its first rows."""
+        import rerun as rr
+
+        if len(values) == 0:  # e.g. diverged at the first step: nothing but the start state
+            return
+        if entity not in self.styled:
+            self.rec.log(entity, self.style(name, controller), static=True, strict=True)
+            self.styled.add(entity)
+        self.rec.send_columns(entity, indexes=[index], columns=rr.Scalars.columns(scalars=values), strict=True)
 
     def style(self, name: str, controller: str) -> Any:
+        """The legend, colours and widths of a scalar entity (built once per file)."""
         import rerun as rr
 
         if (name, controller) not in self.styles:
@@ -249,82 +394,58 @@ class _Columns:
         return self.styles[name, controller]
 
 
-def _log_reference(rec: Any, traces: Traces | None, columns: _Columns) -> None:
-    """The desired path and joint angles every scenario of the file follows."""
-    import rerun as rr
+class _Columns:
+    """Time columns of one pass of rows, shared by its cases (built once, reused).
 
-    assert traces is not None
-    rec.log(f"{REFERENCE}/plane", rr.Transform3D(scale=[1.0, -1.0, 1.0]), static=True, strict=True)
-    rec.log(f"{REFERENCE}/plane/desired", rr.LineStrips2D([traces.end_point_desired], colors=[DESIRED_COLOR],
-                                                          radii=rr.Radius.ui_points(2.5), labels=["desired"]),
-            static=True, strict=True)
-    rec.log(f"{REFERENCE}/joints/angle_rad", columns.style("reference", ""), static=True, strict=True)
-    rec.send_columns(f"{REFERENCE}/joints/angle_rad", indexes=[columns.time(len(traces.time_s))],
-                     columns=rr.Scalars.columns(scalars=traces.q_desired), strict=True)
-
-
-def _log_case(rec: Any, result: ScenarioResult, kinematics: TwoLinkKinematics, columns: _Columns) -> None:
-    import rerun as rr
-
-    scenario, traces = result.scenario, _simulated_part(result)
-    root = case_path(scenario)
-    controller = scenario.controller_name
-    color = CONTROLLER_COLORS[controller]
-    record = case_record(result)
-    rec.log(f"{root}/info", rr.TextDocument(_info_markdown(record), media_type="text/markdown"),
-            rr.AnyValues(**_info_values(record)), static=True, strict=True)
-
-    # The plane: static paths (the paper's figure) and the arm animated at ARM_RATE_HZ.
-    rec.log(f"{root}/plane", rr.Transform3D(scale=[1.0, -1.0, 1.0]), static=True, strict=True)
-    actual = rr.LineStrips2D([traces.end_point], colors=[color], radii=rr.Radius.ui_points(0.75),
-                             labels=[controller.upper()])
-    rec.log(f"{root}/plane/actual", actual, static=True, strict=True)
-    time = traces.time_s
-    stride = max(1, round(1.0 / (ARM_RATE_HZ * scenario.simulation.timestep_s)))
-    q, end_point = traces.q[::stride], traces.end_point[::stride]
-    arm = np.stack([np.broadcast_to(np.asarray(kinematics.base), q.shape), kinematics.elbow(q), end_point],
-                   axis=1)  # (frames, 3, 2)
-    rec.log(f"{root}/plane/arm", rr.LineStrips2D.from_fields(colors=[color], radii=rr.Radius.ui_points(2.0)),
-            static=True, strict=True)
-    rec.send_columns(f"{root}/plane/arm", indexes=[columns.time(len(time), stride)],
-                     columns=rr.LineStrips2D.columns(strips=arm), strict=True)
-
-    state, steps = columns.time(len(time)), columns.time(len(time) - 1)
-    series: dict[str, tuple[Any, np.ndarray]] = {
-        "track_error_mm": (state, traces.error_m * 1e3),
-        "joints/angle_rad": (state, traces.q),
-        "joints/error_rad": (state, traces.q_desired - traces.q),
-        "joints/current_a": (steps, traces.current_a),
-        "joints/torque_nm": (steps, traces.torque_measured_nm),
-        "disturbance/true_nm": (steps, true_disturbance(scenario, traces, kinematics)),
-    }
-    if traces.disturbance_estimate_nm is not None and traces.inertia_estimate is not None:
-        series["disturbance/estimate_nm"] = (steps, -traces.disturbance_estimate_nm)
-        series["inertia/estimate_kgm2"] = (steps, traces.inertia_estimate)
-        series["inertia/diag_h_kgm2"] = (steps, plant_inertia_diagonal(scenario, traces.q[:-1]))
-    for name, (index, values) in series.items():
-        if len(values) == 0:  # diverged at the first step: nothing but the start state
-            continue
-        entity = f"{root}/{name}"
-        rec.log(entity, columns.style(name, controller), static=True, strict=True)
-        rec.send_columns(entity, indexes=[index], columns=rr.Scalars.columns(scalars=values), strict=True)
-
-
-def _simulated_part(result: ScenarioResult) -> Traces:
-    """The traces up to the last state before a divergence (all of them for a stable scenario).
-
-    A diverged arm is frozen at rest with zero error; logging that would look like tracking.
+    time_s: the pass's timeline t_start … [s]; every case's samples are a prefix of it.
     """
-    traces = result.traces
-    assert traces is not None
-    if result.stable or result.diverged_at_s is None:
-        return traces
-    keep = max(1, round(result.diverged_at_s / result.scenario.simulation.timestep_s))  # states t_0 … t_{keep-1}
-    cut = {name: getattr(traces, name)[:keep] for name in
-           ("time_s", "q", "qd", "q_desired", "end_point", "end_point_desired", "error_m")}
-    cut |= {name: None if getattr(traces, name) is None else getattr(traces, name)[: keep - 1] for name in
-            ("current_a", "torque_measured_nm", "disturbance_estimate_nm", "inertia_estimate")}
-    return dataclasses.replace(traces, **cut)
+
+    def __init__(self, time_s: np.ndarray) -> None:
+        self.time_s = time_s
+        self.times: dict[tuple[int, int, int], Any] = {}
+
+    def time(self, samples: int, stride: int = 1, offset: int = 0) -> Any:
+        """The time column of the first `samples` instants, every `stride`-th from `offset`."""
+        import rerun as rr
+
+        if (samples, stride, offset) not in self.times:
+            self.times[samples, stride, offset] = rr.TimeColumn(
+                TIMELINE, duration=self.time_s[offset:samples:stride])
+        return self.times[samples, stride, offset]
+
+
+def _log_case(log: _Log, scenario: Scenario, case: _CaseRows, rows: _Rows, columns: _Columns) -> np.ndarray:
+    """One case's rows: the arm at ARM_RATE_HZ and every scalar series. Returns the rows' end points (S, 2)."""
+    import rerun as rr
+
+    root, controller, kinematics = case_path(scenario), scenario.controller_name, log.kinematics
+    states, inputs = len(case.q), len(case.current_a)
+    end_point = kinematics.end_point(case.q)
+    offset = -rows.start % log.arm_stride  # the arm's frames are the states at multiples of the stride
+    q, tip = case.q[offset::log.arm_stride], end_point[offset::log.arm_stride]
+    if len(q):
+        arm = np.stack([np.broadcast_to(np.asarray(kinematics.base), q.shape), kinematics.elbow(q), tip],
+                       axis=1)  # (frames, 3, 2)
+        log.rec.send_columns(f"{root}/plane/arm", indexes=[columns.time(states, log.arm_stride, offset)],
+                             columns=rr.LineStrips2D.columns(strips=arm), strict=True)
+
+    state, steps = columns.time(states), columns.time(inputs)
+    q_inputs = case.q[:inputs]  # the angles at t_k, while step k's inputs apply
+    series: dict[str, tuple[Any, np.ndarray]] = {
+        "track_error_mm": (state, case.error_m * 1e3),
+        "joints/angle_rad": (state, case.q),
+        "joints/error_rad": (state, rows.q_desired[:states] - case.q),
+        "joints/current_a": (steps, case.current_a),
+        "joints/torque_nm": (steps, case.torque_measured_nm),
+        "disturbance/true_nm": (steps, true_disturbance(scenario, q_inputs, rows.time_s[:inputs], kinematics)),
+    }
+    if case.disturbance_estimate_nm is not None and case.inertia_estimate is not None:
+        series["disturbance/estimate_nm"] = (steps, -case.disturbance_estimate_nm)
+        series["inertia/estimate_kgm2"] = (steps, case.inertia_estimate)
+        series["inertia/diag_h_kgm2"] = (steps, plant_inertia_diagonal(scenario, q_inputs))
+    for name, (index, values) in series.items():
+        log.series(f"{root}/{name}", name, controller, index, values)
+    return end_point
 
 
 def _info_values(record: dict[str, Any]) -> dict[str, Any]:
@@ -352,6 +473,186 @@ def _info_markdown(record: dict[str, Any]) -> str:
         json.dumps(record["parameters"], indent=2, sort_keys=True),
         "```",
     ])
+
+
+# --- writing while the simulation runs -------------------------------------------------------------
+
+class StreamedRecording:
+    """A recording written by a second process while the simulation runs, block after block.
+
+        with StreamedRecording(path, scenarios, command="bench") as recording:
+            results = simulate(scenarios, on_block=recording.add)
+            recording.finish(results)
+
+    The process starts here, so that it imports rerun while this one simulates. `add` hands it
+    each TraceBlock (pickled, sent by a thread, so the simulation never waits on the pipe); it
+    logs the blocks as whole columns on the other core, joining those that queued up, so that
+    when the run ends only the last block, each case's info and static path, and the flush are
+    left. `finish` waits for it, then renames the file into place. Leaving the `with` block
+    otherwise (an error, Ctrl-C) stops the process and removes the temporary file.
+    """
+
+    def __init__(self, path: Path, scenarios: Sequence[Scenario], *, command: str) -> None:
+        if not scenarios:
+            raise ValueError("a recording needs at least one scenario")
+        _check_one_file(scenarios)
+        self.path = path
+        self.temporary = create_temporary(path, "recording")
+        self._outbox: queue.SimpleQueue[bytes | None] = queue.SimpleQueue()
+        self._stderr = tempfile.TemporaryFile()
+        self._committed = False
+        self._process: subprocess.Popen[bytes] | None = None
+        self._sender: threading.Thread | None = None
+        try:
+            self._process = subprocess.Popen([sys.executable, "-c", _SERVE], stdin=subprocess.PIPE,
+                                             stdout=subprocess.PIPE, stderr=self._stderr)
+        except OSError as error:
+            self.close()
+            raise OutputError(f"cannot write recording '{path}': cannot start a process: {error}") from None
+        self._sender = threading.Thread(target=self._send, name="afc-mujoco recording", daemon=True)
+        self._sender.start()
+        self._put(("start", {"temporary": str(self.temporary), "scenarios": list(scenarios),
+                             "command": command, "versions": versions()}))
+
+    def add(self, block: TraceBlock) -> None:
+        """`simulate`'s on_block: hand the block's rows to the recording process (copied now)."""
+        self._put(("rows", {"start": block.start, "scenarios": block.scenarios,
+                            "diverged_at_s": block.diverged_at_s,
+                            **{name: getattr(block, name) for name in _BLOCK_ARRAYS}}))
+
+    def finish(self, results: Sequence[ScenarioResult]) -> Path:
+        """Send the results' records, wait for the file and rename it to path; OutputError if it fails."""
+        assert self._process is not None and self._sender is not None
+        self._put(("end", [case_record(r) for r in results]))
+        self._outbox.put(None)
+        self._sender.join()
+        reply = self._process.stdout.read() if self._process.stdout else b""
+        code = self._process.wait()
+        try:
+            kind, message = pickle.loads(reply)
+        except Exception:  # nothing or not a reply: the process ended early
+            kind, message = "error", f"the recording process ended with exit code {code}{self._last_words()}"
+        if kind != "ok":
+            raise OutputError(f"cannot write recording '{self.path}': {message}")
+        _commit(self.temporary, self.path)
+        self._committed = True
+        self._stderr.seek(0)
+        sys.stderr.write(self._stderr.read().decode(errors="replace"))  # what rerun may have warned about
+        return self.path
+
+    def close(self) -> None:
+        """Stop the process if it still runs and remove the temporary file unless it was renamed."""
+        if self._process is not None:
+            if self._process.poll() is None:
+                self._process.kill()
+            self._process.wait()
+            for pipe in (self._process.stdin, self._process.stdout):
+                try:
+                    if pipe:
+                        pipe.close()
+                except OSError:
+                    pass
+        if self._sender is not None:
+            self._outbox.put(None)
+            self._sender.join()
+        self._stderr.close()
+        if not self._committed:
+            self.temporary.unlink(missing_ok=True)
+
+    def __enter__(self) -> StreamedRecording:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _put(self, message: tuple[str, Any]) -> None:
+        self._outbox.put(pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL))
+
+    def _send(self) -> None:
+        """The sending thread: messages into the process's stdin until None, then close it."""
+        assert self._process is not None and self._process.stdin is not None
+        pipe = self._process.stdin
+        try:
+            while (data := self._outbox.get()) is not None:
+                pipe.write(data)
+                pipe.flush()
+            pipe.close()
+        except OSError:  # the process ended: finish() reports why
+            pass
+
+    def _last_words(self) -> str:
+        self._stderr.seek(0)
+        lines = [line.strip() for line in self._stderr.read().decode(errors="replace").splitlines() if line.strip()]
+        return f": {lines[-1]}" if lines else ""
+
+
+_SERVE = (f"import sys; sys.path.insert(0, {str(Path(__file__).resolve().parent.parent)!r}); "
+          "from afc_mujoco.recording import _serve; _serve()")
+
+
+def _serve() -> None:
+    """The recording process of StreamedRecording: pickled messages on stdin, one reply on stdout.
+
+    Messages: ("start", header), ("rows", block) …, ("end", records). The reply is ("ok", None)
+    once the file is complete, or ("error", one line). When stdin ends before "end" (the parent
+    is gone), the temporary file is removed and nothing is replied.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle: it stops this process
+    reply = os.fdopen(os.dup(sys.stdout.fileno()), "wb")
+    os.dup2(sys.stderr.fileno(), sys.stdout.fileno())  # stray output must not mix with the reply
+    inbox: queue.SimpleQueue[tuple[str, Any] | None] = queue.SimpleQueue()
+    threading.Thread(target=_receive, args=(sys.stdin.buffer, inbox), daemon=True).start()
+    first = inbox.get()
+    if first is None:
+        return
+    header = first[1]
+    try:
+        outcome = _write_stream(header, inbox)
+    except Exception as error:  # the bindings raise RuntimeError, ValueError, OSError
+        outcome = ("error", (str(error).splitlines() or [type(error).__name__])[0])
+    if outcome is None:
+        Path(header["temporary"]).unlink(missing_ok=True)
+        return
+    pickle.dump(outcome, reply)
+    reply.flush()
+
+
+def _receive(source: Any, inbox: queue.SimpleQueue) -> None:
+    """Unpickle messages from source into inbox as they arrive; None at the end."""
+    try:
+        while True:
+            inbox.put(pickle.load(source))
+    except Exception:  # EOFError at the end; a truncated message if the parent died mid-way
+        inbox.put(None)
+
+
+def _write_stream(header: dict[str, Any], inbox: queue.SimpleQueue) -> tuple[str, Any] | None:
+    import rerun as rr
+
+    rec = rr.RecordingStream(APPLICATION_ID)
+    try:
+        rec.save(header["temporary"])
+    except RuntimeError as error:
+        return "error", str(error)
+    scenarios = header["scenarios"]
+    log = _Log(rec, scenarios)
+    log.start(header["command"], header["versions"])
+    pending: list[dict[str, Any]] = []
+    while (message := inbox.get()) is not None:
+        kind, payload = message
+        if kind == "rows":
+            pending.append(payload)
+            if not inbox.empty():
+                continue  # a backlog (say, while rerun was imported): one pass for all of it
+            log.rows(_Rows.of_blocks(pending, scenarios))
+            pending = []
+        elif kind == "end":
+            if pending:
+                log.rows(_Rows.of_blocks(pending, scenarios))
+            log.end(payload)
+            rec.disconnect()  # flushes and closes the file
+            return "ok", None
+    return None
 
 
 # --- the layout ------------------------------------------------------------------------------------

@@ -9,6 +9,7 @@ the others go on exactly as if it were not there.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
 from itertools import groupby
@@ -34,6 +35,7 @@ from afc_mujoco.path import JointReference, joint_reference
 from afc_mujoco.scenario import INTEGRATORS, Scenario
 
 ProgressCallback = Callable[[int], None]
+BLOCK_STEPS = 1000  # steps per TraceBlock handed to on_block while a batch runs
 _max, _min = np.maximum.reduce, np.minimum.reduce  # whole-array max/min; NaN propagates
 
 
@@ -56,6 +58,37 @@ class Traces:
 
 
 @dataclass(frozen=True)
+class TraceBlock:
+    """Rows of a batch's traces that are final, handed to `simulate`'s on_block while the batch runs.
+
+    The series are those of Traces, for the rows start, start+1, … of every arm of the batch:
+    state-like series (S,) and per-step inputs (I,), with the arms along axis 1 (arm a is the
+    scenario `scenarios[a]`, an index into the list given to `simulate`). S = I except in a
+    batch's last block, which also holds the final state (S = I + 1). A row is handed over once
+    no later divergence can cut it: a scenario that diverged at step d (`diverged_at_s` = d·h,
+    None while stable) is frozen from state d on, and only its states before d and inputs before
+    d−1 are what it simulated. The arrays are views, valid only during the call: copy what you keep.
+    """
+
+    start: int  # step index of the first row
+    scenarios: tuple[int, ...]  # (n,) the scenario of each arm
+    diverged_at_s: tuple[float | None, ...]  # (n,) as in ScenarioResult, as far as the run got
+    time_s: np.ndarray  # (S,)
+    q: np.ndarray  # (S, n, 2) [rad]
+    qd: np.ndarray  # (S, n, 2) [rad/s]
+    q_desired: np.ndarray  # (S, 2) [rad]
+    end_point_desired: np.ndarray  # (S, 2) [m]
+    error_m: np.ndarray  # (S, n) [m]
+    current_a: np.ndarray  # (I, n, 2) [A]
+    torque_measured_nm: np.ndarray  # (I, n, 2) [N m]
+    disturbance_estimate_nm: np.ndarray  # (I, n, 2) AFC's Td*; NaN for PD arms
+    inertia_estimate: np.ndarray  # (I, n, 2) AFC's IN [kg m^2]; NaN for PD arms
+
+
+BlockCallback = Callable[[TraceBlock], None]
+
+
+@dataclass(frozen=True)
 class ScenarioResult:
     """Outcome of one scenario: metrics are None when it diverged."""
 
@@ -67,11 +100,15 @@ class ScenarioResult:
 
 
 def simulate(
-    scenarios: list[Scenario], *, keep_traces: bool = False, progress: ProgressCallback | None = None
+    scenarios: list[Scenario], *, keep_traces: bool = False, progress: ProgressCallback | None = None,
+    on_block: BlockCallback | None = None, block_steps: int = BLOCK_STEPS,
 ) -> list[ScenarioResult]:
     """Run scenarios, batching those with equal simulation settings and path; results in input order.
 
     progress, if given, is called with the number of arm-steps done since its last call.
+    on_block, if given, is called while each batch runs with its traces, a TraceBlock of about
+    block_steps steps at a time, so that a consumer (a recording) can work on them before the
+    run ends; it does not need keep_traces. Neither changes the results.
     """
     results: list[ScenarioResult | None] = [None] * len(scenarios)
     key = lambda i: (scenarios[i].simulation, scenarios[i].path)  # noqa: E731
@@ -79,9 +116,18 @@ def simulate(
     for _, members in groupby(order, key=key):
         indices = list(members)
         batch = BatchRun([scenarios[i] for i in indices], keep_traces=keep_traces)
-        for i, result in zip(indices, batch.run(progress), strict=True):
+        hand_over = None if on_block is None else _renumbered(on_block, indices)
+        for i, result in zip(indices, batch.run(progress, on_block=hand_over, block_steps=block_steps),
+                             strict=True):
             results[i] = result
     return [r for r in results if r is not None]
+
+
+def _renumbered(on_block: BlockCallback, indices: list[int]) -> BlockCallback:
+    """on_block for a batch of the scenarios `indices`: blocks name the scenarios by the caller's index."""
+    def forward(block: TraceBlock) -> None:
+        on_block(dataclasses.replace(block, scenarios=tuple(indices[i] for i in block.scenarios)))
+    return forward
 
 
 class BatchRun:
@@ -135,15 +181,19 @@ class BatchRun:
             integrator=INTEGRATORS[self.settings.integrator],
         )
 
-    def run(self, progress: ProgressCallback | None = None) -> list[ScenarioResult]:
+    def run(self, progress: ProgressCallback | None = None, *, on_block: BlockCallback | None = None,
+            block_steps: int = BLOCK_STEPS) -> list[ScenarioResult]:
         """Step the batch to the end; results in the order the scenarios were given.
 
         The loop is written for throughput: every per-step array has a preallocated buffer, the
         divergence rules run per arm only when a whole-batch bound (max and min of the batch) says
         some arm may break them, and the track error is summed per block of steps. The results
         are the same, bit for bit, as evaluating each rule and sum step by step. Without traces,
-        a batch whose arms have all diverged stops early.
+        a batch whose arms have all diverged stops early. on_block: see `simulate` (the
+        scenarios of its blocks are indices into this batch's list).
         """
+        if block_steps < 1:
+            raise ValueError("block_steps must be at least 1")
         model, batch, ref = self.batch.model, self.batch, self.reference
         n, h, n_steps = batch.n_arms, self.settings.timestep_s, self.settings.n_steps
         data = mujoco.MjData(model)
@@ -164,7 +214,9 @@ class BatchRun:
         frozen = np.zeros(n, dtype=bool)
         any_frozen = False
         diverged_step = np.full(n, -1)
-        recorder = _TraceRecorder(n, n_steps, self.controllers) if self.keep_traces else None
+        recorder = _TraceRecorder(n, n_steps, self.controllers) if self.keep_traces or on_block else None
+        # After step k no divergence can cut rows before k (see TraceBlock): hand over rows up to k.
+        handed, next_block = 0, block_steps if on_block is not None else -1
         if recorder:
             recorder.state(0, q, qd, np.zeros(n))
         force = _EndPointForce(self.disturbances, data, batch.payload_body)
@@ -215,12 +267,32 @@ class BatchRun:
             if recorder:
                 recorder.inputs(k, ctrl, torque_measured)
                 recorder.state(k + 1, q, qd, error)
+                if k == next_block:
+                    on_block(self._block(recorder, handed, k, k, diverged_step))  # type: ignore[misc]
+                    handed, next_block = k, k + block_steps
             if progress is not None and (k + 1) % 1000 == 0:
                 progress(1000 * n)
                 reported += 1000 * n
         if progress is not None:
             progress(n_steps * n - reported)
-        return self._results(errors.accumulator(), diverged_step, recorder)
+        if on_block is not None and recorder is not None:
+            on_block(self._block(recorder, handed, n_steps + 1, n_steps, diverged_step))
+        return self._results(errors.accumulator(), diverged_step, recorder if self.keep_traces else None)
+
+    def _block(self, recorder: _TraceRecorder, start: int, states: int, inputs: int,
+               diverged_step: np.ndarray) -> TraceBlock:
+        """Rows start … states−1 of the state-like series and start … inputs−1 of the inputs."""
+        h, ref = self.settings.timestep_s, self.reference
+        s, i = slice(start, states), slice(start, inputs)
+        return TraceBlock(
+            start=start,
+            scenarios=tuple(self.order),
+            diverged_at_s=tuple(None if d < 0 else round(float(d * h), 9) for d in diverged_step),
+            time_s=ref.time_s[s], q=recorder.q[s], qd=recorder.qd[s], q_desired=ref.q[s],
+            end_point_desired=ref.end_point[s], error_m=recorder.error[s],
+            current_a=recorder.current[i], torque_measured_nm=recorder.torque[i],
+            disturbance_estimate_nm=recorder.estimate[i], inertia_estimate=recorder.inertia[i],
+        )
 
     def _freeze(self, arms: np.ndarray, step: int, data: mujoco.MjData, q: np.ndarray, qd: np.ndarray,
                 current: np.ndarray, last_q: np.ndarray, frozen: np.ndarray, diverged_step: np.ndarray) -> None:
