@@ -5,7 +5,7 @@
   panel per combination of the other swept parameters (e.g. one per disturbance).
 - Line plot (X): mean track error [mm] against X, log scale, one line per combination of the
   other swept parameters (e.g. per controller and disturbance); an unstable scenario breaks its
-  line and is marked with a cross on the top edge.
+  line and is marked with a cross, in the line's colour, in a strip labelled "unstable" above.
 
 With no figure asked for, a sweep draws a heat map of its first two numeric swept parameters,
 or a line plot of its only one. Needs matplotlib, the optional extra `plot`.
@@ -83,7 +83,7 @@ def _facets(rows: Sequence[dict[str, Any]], names: Sequence[str]) -> list[tuple[
 
 
 def _facet_label(names: Sequence[str], values: Sequence[Any]) -> str:
-    return ", ".join(f"{n} = {format_value(v) or '-'}" for n, v in zip(names, values, strict=True)) or "all"
+    return ", ".join(f"{n} = {format_value(v) or '-'}" for n, v in zip(names, values, strict=True))
 
 
 def _tick(value: Any) -> str:
@@ -107,6 +107,14 @@ def _log_ticks(low: float, high: float) -> list[float]:
     from matplotlib.ticker import MaxNLocator
 
     return [float(t) for t in MaxNLocator(5).tick_values(low, high) if low <= t <= high]
+
+
+def _distinct_labels(ticks: Sequence[float]) -> str:
+    """A format with the fewest significant digits (at least 3) that tells the ticks apart."""
+    for digits in range(3, 10):
+        if len({f"{t:.{digits}g}" for t in ticks}) == len(ticks):
+            return f"{{:.{digits}g}}"
+    return "{:.10g}"
 
 
 def _save(fig: Any, path: Path) -> Path:
@@ -171,8 +179,10 @@ def heatmap(figure_class: Any, rows: Sequence[dict[str, Any]], swept: Sequence[s
         axes[k // columns][k % columns].set_visible(False)
     if mesh is not None and norm is not None:
         bar = fig.colorbar(mesh, ax=axes, label="mean track error [mm]", shrink=0.85)
-        bar.set_ticks(_log_ticks(norm.vmin, norm.vmax))
-        bar.ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:.3g}"))
+        ticks = _log_ticks(norm.vmin, norm.vmax)
+        bar.set_ticks(ticks)
+        label = _distinct_labels(ticks)
+        bar.ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: label.format(v)))
         bar.ax.yaxis.set_minor_formatter(FuncFormatter(lambda v, _: ""))
     fig.legend(handles=[Patch(facecolor="0.82", edgecolor="0.45", hatch="xx", label="unstable")],
                loc="outside lower center", frameon=False, fontsize=9)
@@ -193,31 +203,35 @@ def line_plot(figure_class: Any, rows: Sequence[dict[str, Any]], swept: Sequence
     if len(series) > MAX_LINES:
         raise FigureError(f"line plot of {x} would need {len(series)} lines (one per value of "
                           f"{', '.join(others)}); fix some of them")
-    fig = figure_class(figsize=(7.0, 4.2), layout="constrained")
-    ax = fig.subplots()
-    colors = [f"C{i % 10}" for i in range(len(series))]
-    crosses = []
-    for facet, color in zip(series, colors, strict=True):
+    lines = []
+    for facet in series:
         members = sorted((r for r in rows if tuple(r[n] for n in others) == facet), key=lambda r: r[x])
+        lines.append((facet, members))
+    any_unstable = any(not r["stable"] for _, members in lines for r in members)
+    fig = figure_class(figsize=(7.0, 4.6 if any_unstable else 4.2), layout="constrained")
+    if any_unstable:  # a strip above the plot: one row of crosses per line where it is unstable
+        strip, ax = fig.subplots(2, 1, sharex=True, height_ratios=(1, 6))
+    else:
+        strip, ax = None, fig.subplots()
+    for k, ((facet, members), color) in enumerate(zip(lines, (f"C{i % 10}" for i in range(len(lines))))):
         xs = [r[x] for r in members]
         ys = [r["mean_error_m"] * 1e3 if r["stable"] else math.nan for r in members]
-        ax.plot(xs, ys, marker="o", ms=3, lw=1.2, color=color, label=_facet_label(others, facet))
-        crosses.append(([r[x] for r in members if not r["stable"]], color))
+        label = _facet_label(others, facet) or "mean track error"
+        ax.plot(xs, ys, marker="o", ms=3, lw=1.2, color=color, label=label)
+        bad = [r[x] for r in members if not r["stable"]]
+        if strip is not None and bad:
+            strip.plot(bad, [k] * len(bad), ls="none", marker="x", ms=5, mew=1.3, color=color)
+    if strip is not None:
+        strip.set_ylim(len(lines) - 0.5, -0.5)
+        strip.set_yticks([])
+        strip.set_ylabel("unstable", rotation=0, ha="right", va="center", fontsize=9)
+        strip.grid(True, axis="x", lw=0.3, alpha=0.5)
     ax.set_yscale("log")
     ax.set_xlabel(x)
     ax.set_ylabel("mean track error [mm]")
     ax.yaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
     ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
     ax.yaxis.set_minor_formatter(FuncFormatter(lambda v, _: ""))
-    low, high = ax.get_ylim()
-    step = (high / low) ** 0.035 if high > low > 0 else 1.1
-    first = True
-    for row, (xs_bad, color) in enumerate(crosses):  # a row of crosses per line, above the data
-        if xs_bad:
-            ax.plot(xs_bad, [high * step ** (row + 1)] * len(xs_bad), ls="none", marker="x", ms=6, mew=1.5,
-                    color=color, label="unstable" if first else None)
-            first = False
-    ax.set_ylim(low, high * step ** (len(crosses) + 1.5) if not first else high)
     ax.grid(True, which="both", lw=0.3, alpha=0.5)
     ax.legend(fontsize=8, frameon=False, loc="best")
     return _save(fig, path)
