@@ -76,7 +76,9 @@ def write_report(results_dir: Path, out_dir: Path) -> list[Path]:
         group = [c for c in cases if c.column == column]
         draw_path(axes[0, i], group, inset=True, compact=True)
         draw_error(axes[1, i], group, compact=True)
-    fig.suptitle("AFC vs PD: end-point path (top) and track error (bottom) per disturbance")
+    title = ("AFC vs PD: end-point path (top) and track error (bottom) per disturbance" if len(columns) > 1
+             else "End-point path (top) and track error (bottom)")
+    fig.suptitle(title, wrap=True)
     written.append(_save(fig, out_dir / "overview.png"))
     table = markdown_table([c.record for c in cases])
     write_atomic(out_dir / TABLE_FILE, lambda file: file.write(table))
