@@ -251,3 +251,14 @@ def test_batch_arms_are_independent(payload_batch):
         np.testing.assert_array_equal(after[i, :, i, :], blocks[i, :, i, :])
         np.testing.assert_array_equal(data.qfrc_bias[2 * i : 2 * i + 2], bias_before[2 * i : 2 * i + 2])
     assert not np.array_equal(after[1, :, 1, :], blocks[1, :, 1, :])
+
+
+def test_controller_diagonal_is_exactly_mj_fullM_diagonal(payload_batch):
+    """The per-step diag(H) read from MuJoCo's sparse d.M equals the diagonal mj_fullM gives, bit for bit."""
+    inertia = MujocoInertiaDiagonal(payload_batch)
+    rng = np.random.default_rng(7)
+    for _ in range(5):
+        q = rng.uniform(-3.0, 3.0, size=(payload_batch.n_arms, 2))
+        diag = inertia(q, np.arange(payload_batch.n_arms)).copy()
+        full = inertia.matrix(q)  # runs mj_fullM
+        np.testing.assert_array_equal(diag, np.diagonal(full, axis1=1, axis2=2))
