@@ -144,6 +144,7 @@ def bench(
 
 @app.command()
 def run(
+    ctx: typer.Context,
     controller: Annotated[ControllerName, typer.Option("--controller", help="afc or pd.")] = ControllerName.afc,
     disturbance: Annotated[list[DisturbanceName] | None, typer.Option(
         "--disturbance", help="A disturbance to apply; repeat for several.")] = None,
@@ -169,6 +170,8 @@ def run(
     record: RecordOption = True,
 ) -> None:
     """Run one scenario: a controller under any combination of disturbances."""
+    chosen = {d.value for d in disturbance or []}
+    _refuse_options_that_do_not_apply(ctx, controller.value, chosen)
     settings = _settings(timestep, integrator, duration)
     gains: AFCGains | PDGains
     if controller is ControllerName.afc:
@@ -176,7 +179,6 @@ def run(
                          c=c, kc=kc, feedforward=feedforward)
     else:
         gains = PDGains(kp=_PD.kp if kp is None else kp, kd=_PD.kd if kd is None else kd)
-    chosen = {d.value for d in disturbance or []}
     disturbances: list[Disturbance] = []
     if "torque" in chosen:
         disturbances.append(ConstantTorque(torque_nm=torque))
@@ -190,6 +192,26 @@ def run(
     write_results(report, out, claims=False)
     _print_report(report, claims=False)
     console.print(f"wrote {out / 'results.json'} ({report.wall_time_s:.2f} s wall)")
+
+
+# Options of `run` that only mean something for one controller or one disturbance kind.
+_OPTION_APPLIES_TO = {
+    "c": ("--c", "afc"), "kc": ("--kc", "afc"), "feedforward": ("--feedforward/--no-feedforward", "afc"),
+    "torque": ("--torque-nm", "torque"), "amplitude": ("--harmonic-amplitude", "harmonic"),
+    "frequency": ("--harmonic-frequency", "harmonic"), "stiffness": ("--spring-stiffness", "spring"),
+    "anchor": ("--spring-anchor", "spring"),
+}
+
+
+def _refuse_options_that_do_not_apply(ctx: typer.Context, controller: str, disturbances: set[str]) -> None:
+    """A value given for a controller or disturbance the run does not use is a mistake, not a no-op."""
+    for name, (flag, applies_to) in _OPTION_APPLIES_TO.items():
+        if ctx.get_parameter_source(name).name != "COMMANDLINE":
+            continue
+        if applies_to == "afc" and controller != "afc":
+            raise ScenarioError(f"{flag} applies to AFC only, not to --controller {controller}")
+        if applies_to not in ("afc", *disturbances):
+            raise ScenarioError(f"{flag} applies to the {applies_to} disturbance: add --disturbance {applies_to}")
 
 
 @app.command()

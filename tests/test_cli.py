@@ -127,3 +127,14 @@ def test_results_give_the_simulated_payload_and_reject_bad_disturbances(run_cli,
                  ["--disturbance", "torque", "--torque-nm", "1e300", "0"]):
         code, _, err = run_cli("run", *SHORT, *args, "--out", str(tmp_path / "bad"))
         assert code == 2 and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["--controller", "pd", "--c", "0.5"], "--c applies to AFC only, not to --controller pd"),
+    (["--spring-stiffness", "10"], "--spring-stiffness applies to the spring disturbance: add --disturbance spring"),
+    (["--harmonic-amplitude", "nan"], "--harmonic-amplitude applies to the harmonic disturbance"),
+])
+def test_run_refuses_options_that_do_not_apply(run_cli, tmp_path: Path, args: list[str], message: str) -> None:
+    code, _, err = run_cli("run", *SHORT, *args, "--out", str(tmp_path))
+    assert code == 2 and message in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "results.json").exists()
