@@ -84,18 +84,23 @@ def _settings(timestep: float, integrator: Integrator, duration: float) -> Simul
     return SimulationSettings(timestep_s=timestep, integrator=integrator.value, duration_s=duration)
 
 
-def _run_recorded(scenarios: list[Scenario], out: Path, command: str, *, record: bool) -> RunReport:
-    """Simulate; with record, write out/recording.rrd in a second process while the batch runs."""
+def _simulate_and_write(scenarios: list[Scenario], out: Path, command: str, *, record: bool,
+                        claims: bool) -> RunReport:
+    """Simulate and write results.json; with record, also recording.rrd, written by a second process
+    while the batch runs. results.json is written only once the recording is complete."""
     if not record:
-        return run_scenarios(scenarios)
-    with StreamedRecording(out / RECORDING_FILE, scenarios, command=command) as recording:
+        report = run_scenarios(scenarios)
+        write_results(report, out, claims=claims)
+        return report
+    with StreamedRecording(out / RECORDING_FILE, scenarios, command=command, keep_process=False) as recording:
         start = time.perf_counter()
         results = simulate(scenarios, on_block=recording.add)
         report = RunReport(results=results, wall_time_s=time.perf_counter() - start)
         finishing = time.perf_counter()
         path = recording.finish(results)
-    console.print(f"wrote {path} ({time.perf_counter() - finishing:.2f} s after the simulation); "
-                  f"open it with `afc-mujoco view {out}`")
+        waited = time.perf_counter() - finishing
+        write_results(report, out, claims=claims)  # while the recording process exits
+    console.print(f"wrote {path} ({waited:.2f} s after the simulation); open it with `afc-mujoco view {out}`")
     return report
 
 
@@ -134,8 +139,7 @@ def bench(
     afc = AFCGains(c=c, kc=kc, feedforward=feedforward)
     scenarios = bench_scenarios(afc, PDGains(), settings)
     out = prepare_output_dir(out)
-    report = _run_recorded(scenarios, out, "bench", record=record)
-    write_results(report, out, claims=True)
+    report = _simulate_and_write(scenarios, out, "bench", record=record, claims=True)
     holds = _print_report(report, claims=True)
     console.print(f"wrote {out / 'results.json'} ({report.wall_time_s:.2f} s wall)")
     if check and not holds:
@@ -188,8 +192,7 @@ def run(
         disturbances.append(Spring(stiffness_n_per_m=stiffness, anchor_m=anchor))
     scenario = Scenario(controller=gains, disturbances=tuple(disturbances), simulation=settings)
     out = prepare_output_dir(out)
-    report = _run_recorded([scenario], out, "run", record=record)
-    write_results(report, out, claims=False)
+    report = _simulate_and_write([scenario], out, "run", record=record, claims=False)
     _print_report(report, claims=False)
     console.print(f"wrote {out / 'results.json'} ({report.wall_time_s:.2f} s wall)")
 

@@ -38,12 +38,21 @@ The timeline is `sim_time` (simulated time, a duration). A scenario that diverge
 to its last state before the divergence (`diverged_at_s` in its `info`), not frozen afterwards.
 The recording's property `run` holds the command and the versions. The default blueprint is
 stored in the file and made active.
+
+Two writers give the same file. `write_recording` logs a run's kept traces after it, in this
+process. `StreamedRecording` (what `bench` and `run` use) starts a second process that imports
+rerun while this one simulates; `simulate(..., on_block=...)` hands it the traces block by block
+(`simulation.TraceBlock`), and it logs each block, or a backlog of them, as whole columns
+(`send_columns`, one call per entity), so that the series of an entity come in a few chunks
+that readers join. When the run ends, only the last block, each case's `info` and static path,
+and the flush are left to wait for.
 Files are written under a temporary name in the same folder and renamed into place, so a
 failure or an interruption never leaves a file under the final name.
 """
 
 from __future__ import annotations
 
+import atexit
 import json
 import math
 import os
@@ -127,7 +136,8 @@ def true_disturbance(scenario: Scenario, q: np.ndarray, time_s: np.ndarray,
     """
     disturbances = DisturbanceSet([scenario.disturbances])
     if not disturbances.has_force and not disturbances.spring_stiffness.any():
-        return np.broadcast_to(disturbances.joint_torque_nm[0], (len(time_s), 2))  # joint_torque's value, without Jᵀ·0
+        # joint_torque's value, without Jᵀ·0
+        return np.broadcast_to(disturbances.joint_torque_nm[0], (len(time_s), 2))
     return disturbances.joint_torque(kinematics, np.ascontiguousarray(q[:, None, :]), time_s)[:, 0]
 
 
@@ -200,6 +210,7 @@ def write_recording(path: Path, results: Sequence[ScenarioResult], *, command: s
             raise OutputError(f"cannot write recording '{path}': {error}") from None
         log = _Log(rec, scenarios)
         log.start(command, versions())
+        log.layout()
         log.rows(_Rows.of_results(results))
         log.end([case_record(r) for r in results])
         rec.disconnect()  # flushes and closes the file
@@ -307,9 +318,9 @@ _BLOCK_ARRAYS = ("time_s", "q", "q_desired", "end_point_desired", "error_m", "cu
 
 
 class _Log:
-    """What one file receives, in three parts: the start (layout, properties, styles of the plane),
-    rows of every case as whole columns (once, or block after block), and the end (each case's
-    info and the static paths, which need every row).
+    """What one file receives: the start (properties, the plane's static parts), the layout, rows of
+    every case as whole columns (once, or block after block), and the end (each case's info and the
+    static paths, which need every row).
     """
 
     def __init__(self, rec: Any, scenarios: Sequence[Scenario]) -> None:
@@ -324,11 +335,10 @@ class _Log:
         self.desired: list[np.ndarray] = []
 
     def start(self, command: str, versions: dict[str, str]) -> None:
-        """The layout, the run's properties and the static parts of the plane."""
+        """The run's properties and the static parts of the plane."""
         import rerun as rr
 
         rec = self.rec
-        rec.send_blueprint(blueprint(self.scenarios), make_active=True, make_default=True)
         rec.send_recording_name(f"afc-mujoco {command}")
         rec.send_property("run", rr.AnyValues(command=command, **versions))
         flip = rr.Transform3D(scale=[1.0, -1.0, 1.0])
@@ -336,16 +346,21 @@ class _Log:
         for scenario in self.scenarios:
             root, color = case_path(scenario), CONTROLLER_COLORS[scenario.controller_name]
             rec.log(f"{root}/plane", flip, static=True, strict=True)
-            rec.log(f"{root}/plane/arm", rr.LineStrips2D.from_fields(colors=[color], radii=rr.Radius.ui_points(2.0)),
-                    static=True, strict=True)
+            arm = rr.LineStrips2D.from_fields(colors=[color], radii=rr.Radius.ui_points(2.0))
+            rec.log(f"{root}/plane/arm", arm, static=True, strict=True)
             if scenario.controller_name == "afc":
                 _InertiaDiagonalOfElbow.of(scenario.payload_mass_kg)  # fitted now, not with the last rows
+
+    def layout(self) -> None:
+        """The default blueprint (any time before the end: it is stored apart from the data)."""
+        self.rec.send_blueprint(blueprint(self.scenarios), make_active=True, make_default=True)
 
     def rows(self, rows: _Rows) -> None:
         """Rows of every case (and of the reference) as whole columns."""
         columns = _Columns(rows.time_s)
         self.desired.append(rows.end_point_desired)
-        self.series(f"{REFERENCE}/joints/angle_rad", "reference", "", columns.time(len(rows.time_s)), rows.q_desired)
+        reference = columns.time(len(rows.time_s))
+        self.series(f"{REFERENCE}/joints/angle_rad", "reference", "", reference, rows.q_desired)
         for i, (scenario, case) in enumerate(zip(self.scenarios, rows.cases, strict=True)):
             self.end_points[i].append(_log_case(self, scenario, case, rows, columns))
 
@@ -483,36 +498,46 @@ class StreamedRecording:
         with StreamedRecording(path, scenarios, command="bench") as recording:
             results = simulate(scenarios, on_block=recording.add)
             recording.finish(results)
+            ...  # write what depends on the recording being complete
 
-    The process starts here, so that it imports rerun while this one simulates. `add` hands it
-    each TraceBlock (pickled, sent by a thread, so the simulation never waits on the pipe); it
-    logs the blocks as whole columns on the other core, joining those that queued up, so that
-    when the run ends only the last block, each case's info and static path, and the flush are
-    left. `finish` waits for it, then renames the file into place. Leaving the `with` block
-    otherwise (an error, Ctrl-C) stops the process and removes the temporary file.
+    The recording process starts here, so that it imports rerun while this one simulates. `add`
+    hands it each TraceBlock (pickled here, sent by a thread, so the simulation never waits on
+    the pipe); it logs the blocks as whole columns on the other core, joining those that queued
+    up, so that when the run ends only the last block, each case's info and static path, and
+    the flush are left. `finish` waits for the file, then renames it into place. Leaving the
+    `with` block without that (an error, Ctrl-C) stops the process and removes the temporary file.
+
+    keep_process: after a recording that finished, keep the process for the next
+    StreamedRecording of this Python process (it has rerun imported already; an idle one waits
+    for its next file, and exits with this process). False: it exits with this recording.
     """
 
-    def __init__(self, path: Path, scenarios: Sequence[Scenario], *, command: str) -> None:
+    def __init__(self, path: Path, scenarios: Sequence[Scenario], *, command: str,
+                 keep_process: bool = True) -> None:
         if not scenarios:
             raise ValueError("a recording needs at least one scenario")
         _check_one_file(scenarios)
         self.path = path
+        self.keep_process = keep_process
         self.temporary = create_temporary(path, "recording")
         self._outbox: queue.SimpleQueue[bytes | None] = queue.SimpleQueue()
-        self._stderr = tempfile.TemporaryFile()
-        self._committed = False
-        self._process: subprocess.Popen[bytes] | None = None
+        self._committed = self._closed = False
         self._sender: threading.Thread | None = None
         try:
-            self._process = subprocess.Popen([sys.executable, "-c", _SERVE], stdin=subprocess.PIPE,
-                                             stdout=subprocess.PIPE, stderr=self._stderr)
-        except OSError as error:
+            self._process = _RecordingProcess.take()
+        except BaseException as error:
+            self.temporary.unlink(missing_ok=True)
+            if isinstance(error, OSError):
+                raise OutputError(f"cannot write recording '{path}': cannot start a process: {error}") from None
+            raise
+        try:
+            self._sender = threading.Thread(target=self._send, name="afc-mujoco recording", daemon=True)
+            self._sender.start()
+            self._put(("start", {"temporary": str(self.temporary), "scenarios": list(scenarios),
+                                 "command": command, "versions": versions(), "keep": keep_process}))
+        except BaseException:  # not yet in a `with` block: clean up here
             self.close()
-            raise OutputError(f"cannot write recording '{path}': cannot start a process: {error}") from None
-        self._sender = threading.Thread(target=self._send, name="afc-mujoco recording", daemon=True)
-        self._sender.start()
-        self._put(("start", {"temporary": str(self.temporary), "scenarios": list(scenarios),
-                             "command": command, "versions": versions()}))
+            raise
 
     def add(self, block: TraceBlock) -> None:
         """`simulate`'s on_block: hand the block's rows to the recording process (copied now)."""
@@ -522,40 +547,29 @@ class StreamedRecording:
 
     def finish(self, results: Sequence[ScenarioResult]) -> Path:
         """Send the results' records, wait for the file and rename it to path; OutputError if it fails."""
-        assert self._process is not None and self._sender is not None
+        assert self._sender is not None
         self._put(("end", [case_record(r) for r in results]))
         self._outbox.put(None)
         self._sender.join()
-        reply = self._process.stdout.read() if self._process.stdout else b""
-        code = self._process.wait()
-        try:
-            kind, message = pickle.loads(reply)
-        except Exception:  # nothing or not a reply: the process ended early
-            kind, message = "error", f"the recording process ended with exit code {code}{self._last_words()}"
+        kind, message = self._process.reply()
         if kind != "ok":
             raise OutputError(f"cannot write recording '{self.path}': {message}")
         _commit(self.temporary, self.path)
         self._committed = True
-        self._stderr.seek(0)
-        sys.stderr.write(self._stderr.read().decode(errors="replace"))  # what rerun may have warned about
         return self.path
 
     def close(self) -> None:
-        """Stop the process if it still runs and remove the temporary file unless it was renamed."""
-        if self._process is not None:
-            if self._process.poll() is None:
-                self._process.kill()
-            self._process.wait()
-            for pipe in (self._process.stdin, self._process.stdout):
-                try:
-                    if pipe:
-                        pipe.close()
-                except OSError:
-                    pass
+        """Keep or reap the process of a finished recording; otherwise stop it and remove the temporary file."""
+        if self._closed:
+            return
+        self._closed = True
+        if self._committed and self.keep_process:
+            self._process.park()
+        else:
+            self._process.stop(kill=not self._committed)
         if self._sender is not None:
-            self._outbox.put(None)
+            self._outbox.put(None)  # a sender still waiting for messages (after an error) ends
             self._sender.join()
-        self._stderr.close()
         if not self._committed:
             self.temporary.unlink(missing_ok=True)
 
@@ -569,21 +583,83 @@ class StreamedRecording:
         self._outbox.put(pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL))
 
     def _send(self) -> None:
-        """The sending thread: messages into the process's stdin until None, then close it."""
-        assert self._process is not None and self._process.stdin is not None
-        pipe = self._process.stdin
+        """The sending thread: messages into the process's stdin until None."""
+        pipe = self._process.popen.stdin
+        assert pipe is not None
         try:
             while (data := self._outbox.get()) is not None:
                 pipe.write(data)
                 pipe.flush()
-            pipe.close()
         except OSError:  # the process ended: finish() reports why
             pass
 
-    def _last_words(self) -> str:
-        self._stderr.seek(0)
-        lines = [line.strip() for line in self._stderr.read().decode(errors="replace").splitlines() if line.strip()]
-        return f": {lines[-1]}" if lines else ""
+
+class _RecordingProcess:
+    """A recording process (`_serve`), and the file its stderr goes to, for the error messages."""
+
+    idle: list[_RecordingProcess] = []  # at most one, waiting for its next recording
+
+    def __init__(self) -> None:
+        self.stderr = tempfile.TemporaryFile()
+        try:
+            self.popen = subprocess.Popen(
+                [sys.executable, "-c", _SERVE], stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self.stderr,
+                env={**os.environ, "MUJOCO_GL": "disable"})  # it never renders: skip importing OpenGL
+        except BaseException:
+            self.stderr.close()
+            raise
+
+    @classmethod
+    def take(cls) -> _RecordingProcess:
+        """An idle process of an earlier recording if one is still there, or a new one."""
+        while cls.idle:
+            process = cls.idle.pop()
+            if process.popen.poll() is None:
+                return process
+            process.stop(kill=True)
+        return cls()
+
+    def park(self) -> None:
+        """Keep this process, whose recording finished, for the next one (or stop it if one is kept)."""
+        if self.popen.poll() is None and not self.idle:
+            self.idle.append(self)
+        else:
+            self.stop(kill=False)
+
+    def reply(self) -> tuple[str, Any]:
+        """The process's reply to a recording's end: ("ok", None) or ("error", one line)."""
+        try:  # the reply, not the end of the output: the process may still be exiting
+            kind, message = pickle.load(self.popen.stdout)  # type: ignore[arg-type]
+            return kind, message
+        except Exception:  # no reply: the process ended early
+            code = self.popen.wait()
+            self.stderr.seek(0)
+            lines = [line.strip() for line in self.stderr.read().decode(errors="replace").splitlines()]
+            last = next((line for line in reversed(lines) if line), None)
+            return "error", f"the recording process ended with exit code {code}" + (f": {last}" if last else "")
+
+    def stop(self, *, kill: bool) -> None:
+        """End the process (killed, or told by the end of its input) and reap it."""
+        if kill and self.popen.poll() is None:
+            self.popen.kill()
+        for pipe in (self.popen.stdin, self.popen.stdout):
+            try:
+                if pipe:
+                    pipe.close()
+            except OSError:
+                pass
+        try:
+            self.popen.wait(timeout=None if kill else 10.0)
+        except subprocess.TimeoutExpired:
+            self.popen.kill()
+            self.popen.wait()
+        self.stderr.close()
+
+
+@atexit.register
+def _stop_idle_processes() -> None:
+    while _RecordingProcess.idle:
+        _RecordingProcess.idle.pop().stop(kill=False)
 
 
 _SERVE = (f"import sys; sys.path.insert(0, {str(Path(__file__).resolve().parent.parent)!r}); "
@@ -591,30 +667,37 @@ _SERVE = (f"import sys; sys.path.insert(0, {str(Path(__file__).resolve().parent.
 
 
 def _serve() -> None:
-    """The recording process of StreamedRecording: pickled messages on stdin, one reply on stdout.
+    """The recording process of StreamedRecording: pickled messages on stdin, replies on stdout.
 
-    Messages: ("start", header), ("rows", block) …, ("end", records). The reply is ("ok", None)
-    once the file is complete, or ("error", one line). When stdin ends before "end" (the parent
-    is gone), the temporary file is removed and nothing is replied.
+    For each recording: ("start", header), ("rows", block) …, ("end", records), answered by
+    ("ok", None) once the file is complete, or ("error", one line). After an "ok" of a header
+    with "keep", it waits for the next "start"; otherwise, and at the end of its input, it exits.
+    When the input ends in the middle of a recording (the parent is gone), it removes the
+    temporary file and replies nothing.
     """
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle: it stops this process
+    # Ctrl-C is the parent's to handle: it stops this process. (No lower priority: with another
+    # program on the second core, a low-priority recording falls behind and the end waits for it.)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     reply = os.fdopen(os.dup(sys.stdout.fileno()), "wb")
-    os.dup2(sys.stderr.fileno(), sys.stdout.fileno())  # stray output must not mix with the reply
+    os.dup2(sys.stderr.fileno(), sys.stdout.fileno())  # stray output must not mix with the replies
     inbox: queue.SimpleQueue[tuple[str, Any] | None] = queue.SimpleQueue()
     threading.Thread(target=_receive, args=(sys.stdin.buffer, inbox), daemon=True).start()
-    first = inbox.get()
-    if first is None:
-        return
-    header = first[1]
-    try:
-        outcome = _write_stream(header, inbox)
-    except Exception as error:  # the bindings raise RuntimeError, ValueError, OSError
-        outcome = ("error", (str(error).splitlines() or [type(error).__name__])[0])
-    if outcome is None:
-        Path(header["temporary"]).unlink(missing_ok=True)
-        return
-    pickle.dump(outcome, reply)
-    reply.flush()
+    while (message := inbox.get()) is not None:
+        kind, header = message
+        if kind != "start":
+            continue
+        try:
+            outcome = _write_stream(header, inbox)
+        except Exception as error:  # the bindings raise RuntimeError, ValueError, OSError
+            outcome = ("error", (str(error).splitlines() or [type(error).__name__])[0])
+        if outcome is None:
+            Path(header["temporary"]).unlink(missing_ok=True)
+            break
+        pickle.dump(outcome, reply)
+        reply.flush()
+        if outcome[0] != "ok" or not header.get("keep"):
+            break
+    os._exit(0)  # every file is closed: skip the interpreter's teardown (0.1 s with rerun loaded)
 
 
 def _receive(source: Any, inbox: queue.SimpleQueue) -> None:
@@ -627,6 +710,7 @@ def _receive(source: Any, inbox: queue.SimpleQueue) -> None:
 
 
 def _write_stream(header: dict[str, Any], inbox: queue.SimpleQueue) -> tuple[str, Any] | None:
+    """One recording from its "start" header to its "end": the outcome, or None if the input ended."""
     import rerun as rr
 
     rec = rr.RecordingStream(APPLICATION_ID)
@@ -637,22 +721,50 @@ def _write_stream(header: dict[str, Any], inbox: queue.SimpleQueue) -> tuple[str
     scenarios = header["scenarios"]
     log = _Log(rec, scenarios)
     log.start(header["command"], header["versions"])
+    rows = scenarios[0].simulation.n_steps + 1  # state rows of the whole run
     pending: list[dict[str, Any]] = []
-    while (message := inbox.get()) is not None:
-        kind, payload = message
-        if kind == "rows":
-            pending.append(payload)
-            if not inbox.empty():
-                continue  # a backlog (say, while rerun was imported): one pass for all of it
-            log.rows(_Rows.of_blocks(pending, scenarios))
-            pending = []
-        elif kind == "end":
-            if pending:
+    laid_out = False  # the layout waits for a moment with no rows to log: rows first
+    with open(header["temporary"], "rb") as written:
+        while (message := inbox.get()) is not None:
+            kind, payload = message
+            if kind == "rows":
+                pending.append(payload)
+                if not inbox.empty():
+                    continue  # a backlog (say, while rerun was imported): one pass for all of it
+                # Each pass costs a call per entity: join blocks until they are as many rows as are
+                # still to come (a few passes in all), so that the last pass before the end is done
+                # long before it, and the end is left with only the last block.
+                received = payload["start"] + len(payload["time_s"])
+                if received - pending[0]["start"] < rows - received:
+                    continue
                 log.rows(_Rows.of_blocks(pending, scenarios))
-            log.end(payload)
-            rec.disconnect()  # flushes and closes the file
-            return "ok", None
+                pending = []
+                if not laid_out and inbox.empty():
+                    log.layout()
+                    laid_out = True
+                rec.flush()
+                _write_back(written.fileno())
+            elif kind == "end":
+                if pending:
+                    log.rows(_Rows.of_blocks(pending, scenarios))
+                if not laid_out:
+                    log.layout()
+                log.end(payload)
+                rec.disconnect()  # flushes and closes the file
+                return "ok", None
     return None
+
+
+def _write_back(fd: int) -> None:
+    """Have the kernel write out what the file holds so far, while the simulation runs.
+
+    Renaming a file over an existing one makes ext4 start writing out all of the new file first
+    (about 10 ms for 18 MB, at the very end); written out pass by pass, little is left by then.
+    """
+    try:
+        (os.fdatasync if hasattr(os, "fdatasync") else os.fsync)(fd)
+    except OSError:
+        pass  # only an optimisation
 
 
 # --- the layout ------------------------------------------------------------------------------------

@@ -265,8 +265,7 @@ class BatchRun:
                         break  # every arm is stopped: the rest would only step arms at rest
             errors.commit()
             if recorder:
-                recorder.inputs(k, ctrl, torque_measured)
-                recorder.state(k + 1, q, qd, error)
+                recorder.step(k, ctrl, torque_measured, q, qd, error)
                 if k == next_block:
                     on_block(self._block(recorder, handed, k, k, diverged_step))  # type: ignore[misc]
                     handed, next_block = k, k + block_steps
@@ -464,10 +463,11 @@ class _TraceRecorder:
     def state(self, k: int, q: np.ndarray, qd: np.ndarray, error: np.ndarray) -> None:
         self.q[k], self.qd[k], self.error[k] = q, qd, error
 
-    def inputs(self, k: int, current: np.ndarray, torque_measured: np.ndarray) -> None:
-        self.current[k] = current
-        # The sensor read during step k is what step k applied.
-        self.torque[k] = torque_measured
+    def step(self, k: int, current: np.ndarray, torque_measured: np.ndarray, q: np.ndarray, qd: np.ndarray,
+             error: np.ndarray) -> None:
+        """Step k's inputs and the state it reached (k+1). The sensor read during step k is what it applied."""
+        self.current[k], self.torque[k], self.q[k + 1], self.qd[k + 1], self.error[k + 1] = (
+            current, torque_measured, q, qd, error)
 
     def afc(self, k: int, arms: slice, terms: object) -> None:
         self.estimate[k, arms] = terms.disturbance_estimate  # type: ignore[attr-defined]

@@ -5,6 +5,7 @@ and a viewer that never opens where it must not."""
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from collections import defaultdict
@@ -31,6 +32,7 @@ from afc_mujoco.recording import (
 )
 from afc_mujoco.results import OutputError
 from afc_mujoco.scenario import INTEGRATORS, Scenario, SimulationSettings
+from afc_mujoco.simulation import simulate
 
 DURATION_S, STEP_S = 1.0, 0.001
 N_STEPS = round(DURATION_S / STEP_S)
@@ -378,3 +380,149 @@ def test_a_diverged_case_is_logged_up_to_its_divergence_not_frozen(tmp_path: Pat
     assert info["diverged_at_s"] == diverged and "mean_error_m" not in info
     assert contents.series["/pd/torque/track_error_mm"].time_s[-1] == pytest.approx(0.2)
     assert contents.time_range_s == (0.0, pytest.approx(0.2))
+
+
+# --- written while the simulation runs --------------------------------------------------------------
+
+def _streamed(path: Path, scenarios: list[Scenario], *, block_steps: int, keep_process: bool = False) -> list:
+    with recording.StreamedRecording(path, scenarios, command="test", keep_process=keep_process) as streamed:
+        results = simulate(scenarios, on_block=streamed.add, block_steps=block_steps)
+        streamed.finish(results)
+    return results
+
+
+def _components(path: Path) -> dict[tuple[str, bool], set[str]]:
+    """The component columns of every entity of a file, static and not (styles included)."""
+    found: dict[tuple[str, bool], set[str]] = defaultdict(set)
+    for chunk in _chunks(path):
+        found[chunk.entity_path, chunk.is_static] |= {n for n in chunk.to_record_batch().schema.names if ":" in n}
+    return found
+
+
+@pytest.mark.parametrize(("duration_s", "c", "block_steps"), [(DURATION_S, 0.8, 97), (0.2, 1.6, 7)])
+def test_streamed_recording_equals_the_one_written_after_the_run(tmp_path, duration_s, c, block_steps) -> None:
+    """Blocks of rows logged as they come (and joined when they queue up), with a divergence in the
+    middle of a block at c = 1.6, give the file that the whole traces give after the run."""
+    scenarios = bench_scenarios(AFCGains(c=c), PDGains(), SimulationSettings(duration_s=duration_s))
+    results = simulate(scenarios, keep_traces=True)
+    assert all(r.stable for r in results) == (c < 1.0)
+    after = recording.write_recording(tmp_path / "after.rrd", results, command="test")
+    streamed = tmp_path / "streamed.rrd"
+    streamed_results = _streamed(streamed, scenarios, block_steps=block_steps)
+    assert [r.metrics for r in streamed_results] == [r.metrics for r in results]
+    a, b = read_recording(after), read_recording(streamed)
+    assert a.entity_paths == b.entity_paths and a.info == b.info and a.time_range_s == b.time_range_s
+    assert a.has_blueprint and b.has_blueprint
+    assert a.paths_m.keys() == b.paths_m.keys() and a.series.keys() == b.series.keys()
+    for entity, strip in a.paths_m.items():
+        np.testing.assert_array_equal(b.paths_m[entity], strip, err_msg=entity)
+    for entity, series in a.series.items():
+        np.testing.assert_array_equal(b.series[entity].time_s, series.time_s, err_msg=entity)
+        np.testing.assert_array_equal(b.series[entity].values, series.values, err_msg=entity)
+    assert _components(after) == _components(streamed)
+    views_a, _, panel_a = _blueprint(after)
+    views_b, _, panel_b = _blueprint(streamed)
+    assert panel_a == panel_b
+    assert sorted(repr(sorted(v.items())) for v in views_a.values()) == sorted(
+        repr(sorted(v.items())) for v in views_b.values())
+
+
+def test_interrupted_streamed_recording_leaves_no_file_and_no_process(tmp_path) -> None:
+    final = tmp_path / RECORDING_FILE
+    final.write_bytes(b"RRF2 the previous run")
+    seen: list[list[str]] = []
+
+    def interrupted(block) -> None:
+        seen.append(sorted(p.name for p in tmp_path.iterdir()))
+        streamed.add(block)
+        if len(seen) == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        with recording.StreamedRecording(final, SCENARIOS, command="test") as streamed:
+            process = streamed._process.popen
+            simulate(SCENARIOS, on_block=interrupted, block_steps=100)
+    partial = [n for n in seen[0] if n != RECORDING_FILE]
+    assert len(partial) == 1 and partial[0].startswith(f".{RECORDING_FILE}.") and partial[0].endswith(".partial")
+    assert sorted(p.name for p in tmp_path.iterdir()) == [RECORDING_FILE]
+    assert final.read_bytes() == b"RRF2 the previous run"  # the old file, untouched
+    assert process.poll() is not None  # stopped and reaped, not kept for another recording
+    assert all(p.popen is not process for p in recording._RecordingProcess.idle)
+
+
+def test_a_recording_process_that_dies_is_a_one_line_error(tmp_path) -> None:
+    scenarios = SCENARIOS[:1]
+    with recording.StreamedRecording(tmp_path / RECORDING_FILE, scenarios, command="test") as streamed:
+        streamed._process.popen.kill()
+        results = simulate(scenarios, on_block=streamed.add)
+        with pytest.raises(OutputError) as error:
+            streamed.finish(results)
+    message = str(error.value)
+    assert message.startswith(f"cannot write recording '{tmp_path / RECORDING_FILE}': the recording process ended")
+    assert "\n" not in message
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_recording_process_whose_parent_is_gone_removes_its_file_and_exits(tmp_path) -> None:
+    scenarios = SCENARIOS[:1]
+    streamed = recording.StreamedRecording(tmp_path / RECORDING_FILE, scenarios, command="test",
+                                           keep_process=False)
+    temporary, process = streamed.temporary, streamed._process.popen
+    try:
+        simulate(scenarios, on_block=streamed.add)  # rows, and no end
+        streamed._outbox.put(None)
+        streamed._sender.join()
+        process.stdin.close()  # what the process sees when this one dies
+        assert process.wait(timeout=60) == 0
+        assert not temporary.exists()
+    finally:
+        streamed.close()
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_finished_recording_leaves_its_process_to_the_next(tmp_path) -> None:
+    scenarios = SCENARIOS[:1]
+    pids = []
+    for name in ("a.rrd", "b.rrd"):
+        with recording.StreamedRecording(tmp_path / name, scenarios, command="test") as streamed:
+            pids.append(streamed._process.popen.pid)
+            streamed.finish(simulate(scenarios, on_block=streamed.add))
+    assert pids[0] == pids[1]
+    (idle,) = recording._RecordingProcess.idle
+    recording._stop_idle_processes()  # what happens when this process exits
+    assert idle.popen.poll() == 0 and recording._RecordingProcess.idle == []
+    for name in ("a.rrd", "b.rrd"):
+        assert read_recording(tmp_path / name).time_range_s == (0.0, pytest.approx(DURATION_S))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.rrd", "b.rrd"]
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
+def test_commands_leave_no_recording_process_behind(bench_dir: Path) -> None:
+    me = str(os.getpid())
+    children = [p for p in Path("/proc").iterdir() if p.name.isdigit() and (p / "stat").exists()
+                and _parent_pid(p) == me]
+    assert not [p for p in children if b"_serve" in _cmdline(p)]
+    assert recording._RecordingProcess.idle == []
+
+
+def _parent_pid(proc: Path) -> str:
+    try:
+        return (proc / "stat").read_text().rsplit(")", 1)[1].split()[1]
+    except OSError:
+        return ""
+
+
+def _cmdline(proc: Path) -> bytes:
+    try:
+        return (proc / "cmdline").read_bytes()
+    except OSError:
+        return b""
+
+
+def test_recording_imports_rerun_only_in_the_recording_process(tmp_path: Path) -> None:
+    command = [sys.executable, "-X", "importtime", "-m", "afc_mujoco", "bench", "--duration", "0.01",
+               "--out", str(tmp_path)]
+    done = subprocess.run(command, capture_output=True, text=True, check=True)
+    assert read_recording(tmp_path / RECORDING_FILE).time_range_s == (0.0, pytest.approx(0.01))
+    imported = [line.rsplit("|", 1)[-1].strip() for line in done.stderr.splitlines() if "|" in line]
+    assert "rerun" not in imported and "afc_mujoco.recording" in imported

@@ -108,6 +108,78 @@ def test_diverged_arm_is_frozen_at_rest(solo, name):
     np.testing.assert_array_equal(bad.traces.current_a[k + 1 :], 0.0)
 
 
+STATE_SERIES = ("time_s", "q", "qd", "q_desired", "end_point_desired", "error_m")
+INPUT_SERIES = ("current_a", "torque_measured_nm", "disturbance_estimate_nm", "inertia_estimate")
+
+
+def _blocks(scenarios, block_steps):
+    """simulate(..., on_block=...) with a copy of every block, and the results."""
+    blocks = []
+
+    def keep(block):
+        copies = {name: np.array(getattr(block, name)) for name in STATE_SERIES + INPUT_SERIES}
+        blocks.append(dataclasses.replace(block, **copies))
+
+    return simulate(scenarios, keep_traces=True, on_block=keep, block_steps=block_steps), blocks
+
+
+def test_trace_blocks_hold_every_row_once_as_the_traces_have_it():
+    order = ("pd", "late", "bad", "good")  # the batch puts AFC's arms first: blocks name them by this order
+    scenarios = {"good": GOOD_AFC, "bad": BAD_AFC, "late": LATE_AFC, "pd": PD}
+    batch = [scenarios[name] for name in order]
+    results, blocks = _blocks(batch, block_steps=97)
+    n_steps = round(BATCH_DURATION_S / H_S)
+    assert [b.start for b in blocks] == list(range(0, n_steps, 97))
+    for block, following in zip(blocks, blocks[1:] + [None]):
+        assert sorted(block.scenarios) == [0, 1, 2, 3]
+        states, inputs = len(block.time_s), len(block.current_a)
+        assert states == inputs + (1 if following is None else 0)  # the last block ends with the final state
+        if following is not None:
+            assert following.start == block.start + inputs
+    for position, name in enumerate(order):
+        traces = results[position].traces
+        for series in STATE_SERIES + INPUT_SERIES:
+            rows = [getattr(b, series) for b in blocks]
+            if series not in ("time_s", "q_desired", "end_point_desired"):  # per arm: this scenario's column
+                rows = [r[:, b.scenarios.index(position)] for r, b in zip(rows, blocks, strict=True)]
+            joined, expected = np.concatenate(rows), getattr(traces, series)
+            if expected is None:  # PD has no estimates: its columns are NaN
+                assert np.isnan(joined).all(), (name, series)
+            else:
+                np.testing.assert_array_equal(joined, expected, err_msg=f"{name} {series}")
+    for streamed, plain in zip(results, simulate(batch, keep_traces=True), strict=True):  # bit for bit
+        assert (streamed.stable, streamed.diverged_at_s, streamed.metrics) == (
+            plain.stable, plain.diverged_at_s, plain.metrics)
+        for series, value in _trace_arrays(streamed.traces).items():
+            np.testing.assert_array_equal(value, getattr(plain.traces, series), err_msg=series)
+
+
+def test_trace_blocks_hand_over_only_rows_that_no_later_divergence_cuts():
+    """Diverged at step d, a scenario simulated its states before d and its inputs before d−1: a block
+    handed over before the divergence was known holds no row after those."""
+    results, blocks = _blocks([BAD_AFC, LATE_AFC, GOOD_AFC], block_steps=13)
+    for position, result in enumerate(results[:2]):
+        assert not result.stable
+        d = round(result.diverged_at_s / H_S)
+        for block in blocks:
+            arm = block.scenarios.index(position)
+            if block.diverged_at_s[arm] is None:
+                assert block.start + len(block.current_a) <= d - 1
+            else:
+                assert block.diverged_at_s[arm] == result.diverged_at_s
+    late = [b.diverged_at_s[b.scenarios.index(1)] for b in blocks]
+    assert None in late and late[-1] is not None  # LATE_AFC diverges after some blocks were handed over
+
+
+def test_blocks_need_no_traces_and_change_no_result():
+    scenario = Scenario(controller=AFCGains(), disturbances=ALL, simulation=_settings(0.3))
+    seen = []
+    (streamed,) = simulate([scenario], on_block=lambda block: seen.append(len(block.current_a)))
+    (plain,) = simulate([scenario])
+    assert streamed.traces is None and streamed.metrics == plain.metrics
+    assert sum(seen) == 300 and len(seen) == 1  # 300 steps: one block of BLOCK_STEPS at most
+
+
 def test_unstable_afc_diverges_under_constant_torque():
     scenario = Scenario(controller=AFCGains(c=1.5), disturbances=(ConstantTorque(),), simulation=_settings(1.0))
     (result,) = simulate([scenario])
