@@ -675,9 +675,8 @@ def _serve() -> None:
     When the input ends in the middle of a recording (the parent is gone), it removes the
     temporary file and replies nothing.
     """
-    # Ctrl-C is the parent's to handle: it stops this process. (No lower priority: with another
-    # program on the second core, a low-priority recording falls behind and the end waits for it.)
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle: it stops this process
+    _off_the_parents_core()  # before any thread starts, so that they all inherit it
     reply = os.fdopen(os.dup(sys.stdout.fileno()), "wb")
     os.dup2(sys.stderr.fileno(), sys.stdout.fileno())  # stray output must not mix with the replies
     inbox: queue.SimpleQueue[tuple[str, Any] | None] = queue.SimpleQueue()
@@ -700,6 +699,26 @@ def _serve() -> None:
     os._exit(0)  # every file is closed: skip the interpreter's teardown (0.1 s with rerun loaded)
 
 
+def _off_the_parents_core() -> None:
+    """Run this process's threads (and those started later) on the cores the parent is not on.
+
+    While logging, rerun works on two threads (ours and its file writer): on two cores, they
+    would take turns with the simulation on its core. A lower priority would not do: with another
+    program on the second core, the recording would fall behind and the end would wait for it.
+    Linux only, and only where there is a core to spare.
+    """
+    if not hasattr(os, "sched_setaffinity"):
+        return
+    try:
+        allowed = os.sched_getaffinity(0)
+        with open(f"/proc/{os.getppid()}/stat") as stat:  # field 39: the core it last ran on
+            parent_core = int(stat.read().rsplit(")", 1)[1].split()[36])
+        if allowed - {parent_core}:
+            os.sched_setaffinity(0, allowed - {parent_core})
+    except (OSError, ValueError, IndexError):
+        pass  # only an optimisation
+
+
 def _receive(source: Any, inbox: queue.SimpleQueue) -> None:
     """Unpickle messages from source into inbox as they arrive; None at the end."""
     try:
@@ -713,6 +732,7 @@ def _write_stream(header: dict[str, Any], inbox: queue.SimpleQueue) -> tuple[str
     """One recording from its "start" header to its "end": the outcome, or None if the input ended."""
     import rerun as rr
 
+    _off_the_parents_core()  # again: a kept process's parent may have moved; rerun's new threads follow
     rec = rr.RecordingStream(APPLICATION_ID)
     try:
         rec.save(header["temporary"])
