@@ -12,8 +12,8 @@ from typing import Any
 import mujoco
 
 from afc_mujoco import __version__
-from afc_mujoco.paper import paper_mean_error_m
-from afc_mujoco.simulation import ScenarioResult
+from afc_mujoco.paper.table import paper_mean_error_m
+from afc_mujoco.sim.simulation import ScenarioResult
 
 
 class OutputError(OSError):

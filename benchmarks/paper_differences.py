@@ -2,19 +2,19 @@
 
 Prints a Markdown table of mean track error [mm] for AFC and PD under the paper's four cases,
 at bench's defaults and with one setting changed at a time, and the AFC stability limits on c
-that the linearised discrete loop predicts (afc_mujoco.analysis). README.md quotes its output.
+that the linearised discrete loop predicts (afc_mujoco.sim.analysis). README.md quotes its output.
 
     python benchmarks/paper_differences.py
 """
 
 from __future__ import annotations
 
-from afc_mujoco.analysis import c_bound_along_path, critical_c, path_inertia
-from afc_mujoco.controllers import AFCGains, PDGains
-from afc_mujoco.paper import DISTURBANCE_CASES, PAPER_DISTURBANCES, TABLE_1_MEAN_ERROR_M
-from afc_mujoco.path import CirclePath
-from afc_mujoco.scenario import Scenario, SimulationSettings
-from afc_mujoco.simulation import simulate
+from afc_mujoco.sim.analysis import c_bound_along_path, critical_c, path_inertia
+from afc_mujoco.controllers.base import AFCGains, PDGains
+from afc_mujoco.paper.table import DISTURBANCE_CASES, PAPER_DISTURBANCES, TABLE_1_MEAN_ERROR_M
+from afc_mujoco.arms.path import CirclePath
+from afc_mujoco.sim.scenario import Scenario, SimulationSettings
+from afc_mujoco.sim.simulation import simulate
 
 VARIANTS: list[tuple[str, AFCGains | PDGains, SimulationSettings]] = [
     ("AFC, bench defaults (c = 0.8)", AFCGains(), SimulationSettings()),
@@ -44,7 +44,7 @@ def main() -> None:
         scenarios = [Scenario(controller=gains, disturbances=PAPER_DISTURBANCES[case], simulation=settings)
                      for case in DISTURBANCE_CASES]
         print(f"| {label} | " + " | ".join(cell(r.metrics) for r in simulate(scenarios)) + " |")
-    print("\nAFC stability limit on c along the path (afc_mujoco.analysis; Kp = 750, Kd = 500, Kc = 1):")
+    print("\nAFC stability limit on c along the path (afc_mujoco.sim.analysis; Kp = 750, Kd = 500, Kc = 1):")
     print("| payload (kg) | inner loop alone: min 2/λmax(diag(H)H⁻¹) | critical c, 0.5 ms | 1 ms | 2 ms |")
     print("|---:|---:|---:|---:|---:|")
     for payload in (0.0, 0.1, 0.5, 1.0):

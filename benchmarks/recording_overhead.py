@@ -34,11 +34,11 @@ from pathlib import Path
 import mujoco
 
 from afc_mujoco import __version__
-from afc_mujoco.bench import RunReport, bench_scenarios, write_results
-from afc_mujoco.controllers import AFCGains, PDGains
-from afc_mujoco.recording import RECORDING_FILE, StreamedRecording
-from afc_mujoco.scenario import SimulationSettings
-from afc_mujoco.simulation import simulate
+from afc_mujoco.paper.bench import RunReport, bench_scenarios, write_results
+from afc_mujoco.controllers.base import AFCGains, PDGains
+from afc_mujoco.recording.recording import RECORDING_FILE, StreamedRecording
+from afc_mujoco.sim.scenario import SimulationSettings
+from afc_mujoco.sim.simulation import simulate
 
 IMPORT_RERUN = ("import time; t = time.perf_counter(); import rerun; "
                 "print(time.perf_counter() - t, rerun.__version__)")

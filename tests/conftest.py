@@ -13,7 +13,7 @@ if str(ROOT) not in sys.path:
 @pytest.fixture
 def run_cli(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]):
     """Run the `afc-mujoco` entry point in-process: run_cli(*args) -> (exit code, stdout, stderr)."""
-    from afc_mujoco.cli import main
+    from afc_mujoco.cli.app import main
 
     def invoke(*args: str) -> tuple[int, str, str]:
         monkeypatch.setattr(sys, "argv", ["afc-mujoco", *args])

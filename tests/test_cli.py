@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from afc_mujoco.paper import TABLE_1_MEAN_ERROR_M
+from afc_mujoco.paper.table import TABLE_1_MEAN_ERROR_M
 
 SHORT = ["--duration", "1.0", "--no-record"]
 

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 import closed_form as cf
-from afc_mujoco.disturbances import ConstantTorque, DisturbanceSet, HarmonicForce, Spring
-from afc_mujoco.kinematics import TwoLinkKinematics
-from afc_mujoco.model import ArmVariant, build_batch, load_arm_model
+from afc_mujoco.disturbances.base import ConstantTorque, DisturbanceSet, HarmonicForce, Spring
+from afc_mujoco.arms.kinematics import TwoLinkKinematics
+from afc_mujoco.arms.model import ArmVariant, build_batch, load_arm_model
 
 RK4 = mujoco.mjtIntegrator.mjINT_RK4
 POSES = [(0.0, 0.5), (0.4, 1.1), (-1.3, 2.5), (2.9, -0.6), (1.0, 3.0)]

@@ -8,8 +8,8 @@ interval is smooth and non-stiff (the stiff PD loop is closed only at the sample
 spring's own frequency is ~40 rad/s), so an explicit high-order method is the right tool; its
 result does not change when rtol is tightened to 1e-13, and Radau agrees to 1e-15 rad.
 
-The reference is the oracle's own law-of-cosines IK and J^-1 differentiation, not afc_mujoco.path.
-Conventions (afc_mujoco.simulation): at t_k = k h the controller reads (q_k, q'_k) and the reference
+The reference is the oracle's own law-of-cosines IK and J^-1 differentiation, not afc_mujoco.arms.path.
+Conventions (afc_mujoco.sim.simulation): at t_k = k h the controller reads (q_k, q'_k) and the reference
 at t_k; the PD torque Kp (qd - q) + Kd (qd' - q') is sent as current tau / Kt and held; the
 harmonic force A sin(w t_k) along x is held over the step; the constant torque and the spring act
 continuously. Track error e_k = |p_d(t_k) - p(q_k)| for k = 1..n.
@@ -24,10 +24,10 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import closed_form as cf
-from afc_mujoco.controllers import AFCGains, PDGains
-from afc_mujoco.disturbances import ConstantTorque, HarmonicForce, Spring
-from afc_mujoco.scenario import Scenario, SimulationSettings
-from afc_mujoco.simulation import simulate
+from afc_mujoco.controllers.base import AFCGains, PDGains
+from afc_mujoco.disturbances.base import ConstantTorque, HarmonicForce, Spring
+from afc_mujoco.sim.scenario import Scenario, SimulationSettings
+from afc_mujoco.sim.simulation import simulate
 
 DURATION_S = 3.2  # > pi s: one full revolution of the circle
 STEP_S = 0.001

@@ -5,14 +5,14 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from afc_mujoco.analysis import c_bound_along_path, coupling_eigenvalues
-from afc_mujoco.controllers import AFCGains
-from afc_mujoco.disturbances import ConstantTorque
-from afc_mujoco.kinematics import TwoLinkKinematics
-from afc_mujoco.model import load_arm_model
-from afc_mujoco.path import CirclePath, joint_reference
-from afc_mujoco.scenario import Scenario, SimulationSettings
-from afc_mujoco.simulation import simulate
+from afc_mujoco.sim.analysis import c_bound_along_path, coupling_eigenvalues
+from afc_mujoco.controllers.base import AFCGains
+from afc_mujoco.disturbances.base import ConstantTorque
+from afc_mujoco.arms.kinematics import TwoLinkKinematics
+from afc_mujoco.arms.model import load_arm_model
+from afc_mujoco.arms.path import CirclePath, joint_reference
+from afc_mujoco.sim.scenario import Scenario, SimulationSettings
+from afc_mujoco.sim.simulation import simulate
 
 
 def test_home_keyframe_is_the_start_of_the_path() -> None:
@@ -69,11 +69,11 @@ def test_simulated_afc_respects_the_bound_for_a_heavy_payload() -> None:
 
 def test_linearised_loop_matches_mujoco_near_a_frozen_pose() -> None:
     """Iterating the 6x6 loop map reproduces MuJoCo + AFCController for a small regulation error."""
-    from afc_mujoco.analysis import afc_loop_matrix, spectral_radius
-    from afc_mujoco.controllers import AFCController, Measurement, ReferenceSample
-    from afc_mujoco.inertia import MujocoInertiaDiagonal
-    from afc_mujoco.model import ArmVariant, build_batch
-    from afc_mujoco.scenario import INTEGRATORS
+    from afc_mujoco.sim.analysis import afc_loop_matrix, spectral_radius
+    from afc_mujoco.controllers.base import AFCController, Measurement, ReferenceSample
+    from afc_mujoco.controllers.dynamics import MujocoInertiaDiagonal
+    from afc_mujoco.arms.model import ArmVariant, build_batch
+    from afc_mujoco.sim.scenario import INTEGRATORS
 
     step = 0.001
     batch = build_batch([ArmVariant()], timestep_s=step, integrator=INTEGRATORS["rk4"])
@@ -104,7 +104,7 @@ def test_linearised_loop_matches_mujoco_near_a_frozen_pose() -> None:
 
 def test_critical_c_separates_stable_from_unstable_runs() -> None:
     """The linearised prediction at 1 ms (about 0.95) against full nonlinear runs just below and above it."""
-    from afc_mujoco.analysis import critical_c, path_inertia
+    from afc_mujoco.sim.analysis import critical_c, path_inertia
 
     c_star = critical_c(path_inertia(CirclePath(), samples=120), AFCGains(), 0.001, tolerance=1e-3)
     assert 0.85 < c_star < 1.05
@@ -116,7 +116,7 @@ def test_critical_c_separates_stable_from_unstable_runs() -> None:
 
 
 def test_inner_loop_limit_is_the_outer_loop_free_limit_of_critical_c() -> None:
-    from afc_mujoco.analysis import critical_c, path_inertia
+    from afc_mujoco.sim.analysis import critical_c, path_inertia
 
     inertias = path_inertia(CirclePath(), samples=120)
     no_outer_loop = AFCGains(kp=1e-9, kd=1e-9)

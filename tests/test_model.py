@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 import closed_form as cf
-from afc_mujoco.inertia import MujocoInertiaDiagonal
-from afc_mujoco.model import ArmVariant, build_batch, load_arm_model
+from afc_mujoco.controllers.dynamics import MujocoInertiaDiagonal
+from afc_mujoco.arms.model import ArmVariant, build_batch, load_arm_model
 
 RK4 = mujoco.mjtIntegrator.mjINT_RK4
 ELBOW_ANGLES = [0.0, 0.3, 1.0, np.pi / 2, 2.2, 3.0, -0.7]

@@ -17,13 +17,13 @@ from rerun.chunk import RrdReader
 from typer.testing import CliRunner
 
 import closed_form as cf
-from afc_mujoco import recording
-from afc_mujoco.bench import bench_scenarios, run_scenarios
-from afc_mujoco.cli import app, main
-from afc_mujoco.controllers import AFCGains, PDGains
-from afc_mujoco.inertia import MujocoInertiaDiagonal
-from afc_mujoco.model import ArmVariant, build_batch
-from afc_mujoco.recording import (
+from afc_mujoco.recording import recording
+from afc_mujoco.paper.bench import bench_scenarios, run_scenarios
+from afc_mujoco.cli.app import app, main
+from afc_mujoco.controllers.base import AFCGains, PDGains
+from afc_mujoco.controllers.dynamics import MujocoInertiaDiagonal
+from afc_mujoco.arms.model import ArmVariant, build_batch
+from afc_mujoco.recording.recording import (
     RECORDING_FILE,
     REFERENCE_PATHS,
     SCALAR_ENTITIES,
@@ -31,8 +31,8 @@ from afc_mujoco.recording import (
     read_recording,
 )
 from afc_mujoco.results import OutputError
-from afc_mujoco.scenario import INTEGRATORS, Scenario, SimulationSettings
-from afc_mujoco.simulation import simulate
+from afc_mujoco.sim.scenario import INTEGRATORS, Scenario, SimulationSettings
+from afc_mujoco.sim.simulation import simulate
 
 DURATION_S, STEP_S = 1.0, 0.001
 N_STEPS = round(DURATION_S / STEP_S)
@@ -256,7 +256,7 @@ def test_no_record_writes_no_recording_and_never_imports_rerun(tmp_path: Path) -
     done = subprocess.run(command, capture_output=True, text=True, check=True)
     assert not (tmp_path / RECORDING_FILE).exists()
     imported = [line.rsplit("|", 1)[-1].strip() for line in done.stderr.splitlines() if "|" in line]
-    assert "rerun" not in imported and "afc_mujoco.cli" in imported
+    assert "rerun" not in imported and "afc_mujoco.cli.app" in imported
 
 
 # --- safe writing ---------------------------------------------------------------------------------
@@ -525,4 +525,4 @@ def test_recording_imports_rerun_only_in_the_recording_process(tmp_path: Path) -
     done = subprocess.run(command, capture_output=True, text=True, check=True)
     assert read_recording(tmp_path / RECORDING_FILE).time_range_s == (0.0, pytest.approx(0.01))
     imported = [line.rsplit("|", 1)[-1].strip() for line in done.stderr.splitlines() if "|" in line]
-    assert "rerun" not in imported and "afc_mujoco.recording" in imported
+    assert "rerun" not in imported and "afc_mujoco.recording.recording" in imported

@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 
 import closed_form as cf
-from afc_mujoco import controllers as ctl
-from afc_mujoco.controllers import AFCGains, Measurement, PDGains
-from afc_mujoco.disturbances import ConstantTorque, DisturbanceSet, HarmonicForce, Spring
-from afc_mujoco.model import load_arm_model
-from afc_mujoco.scenario import Scenario, SimulationSettings
-from afc_mujoco.simulation import simulate
+from afc_mujoco.controllers import base as ctl
+from afc_mujoco.controllers.base import AFCGains, Measurement, PDGains
+from afc_mujoco.disturbances.base import ConstantTorque, DisturbanceSet, HarmonicForce, Spring
+from afc_mujoco.arms.model import load_arm_model
+from afc_mujoco.sim.scenario import Scenario, SimulationSettings
+from afc_mujoco.sim.simulation import simulate
 
 H_S = 0.001
 ALL = (ConstantTorque(), Spring(), HarmonicForce())

@@ -15,14 +15,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from afc_mujoco.controllers import AFCGains
-from afc_mujoco.executors import Batch, LocalExecutor, plan_batches, run_batch
-from afc_mujoco.inertia import MujocoInertiaDiagonal
-from afc_mujoco.model import ArmVariant, build_batch
-from afc_mujoco.scenario import INTEGRATORS, Scenario, SimulationSettings
-from afc_mujoco.simulation import simulate
-from afc_mujoco.sweep import PARAMETERS, SweepError, build_spec, load_spec_file, scenarios_of
-from afc_mujoco.sweep_run import CSV_COLUMNS, SweepInterrupted, run_sweep
+from afc_mujoco.controllers.base import AFCGains
+from afc_mujoco.sweep.executors import Batch, LocalExecutor, plan_batches, run_batch
+from afc_mujoco.controllers.dynamics import MujocoInertiaDiagonal
+from afc_mujoco.arms.model import ArmVariant, build_batch
+from afc_mujoco.sim.scenario import INTEGRATORS, Scenario, SimulationSettings
+from afc_mujoco.sim.simulation import simulate
+from afc_mujoco.sweep.spec import PARAMETERS, SweepError, build_spec, load_spec_file, scenarios_of
+from afc_mujoco.sweep.run import CSV_COLUMNS, SweepInterrupted, run_sweep
 
 SHORT = "duration_s=0.3"
 
@@ -409,7 +409,7 @@ def test_batch_objects_report_their_arm_steps():
     ("timestep_s=0", "parameter 'timestep_s': 0.0 is not allowed: timestep must be a positive finite number"),
 ])
 def test_step_and_duration_errors_name_their_own_parameter(option, message):
-    from afc_mujoco.sweep import parse_param_option
+    from afc_mujoco.sweep.spec import parse_param_option
 
     with pytest.raises(SweepError) as error:
         parse_param_option(option)

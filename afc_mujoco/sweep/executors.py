@@ -25,8 +25,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
-from afc_mujoco.scenario import Scenario
-from afc_mujoco.simulation import ScenarioResult, simulate
+from afc_mujoco.sim.scenario import Scenario
+from afc_mujoco.sim.simulation import ScenarioResult, simulate
 
 DEFAULT_BATCH_SIZE = 256  # arms per MuJoCo model: per-step Python costs are spread over many arms
 MIN_SPLIT_ARMS = 16  # a batch is split to feed idle workers only while its parts keep this many arms

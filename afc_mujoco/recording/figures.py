@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from afc_mujoco.bench import record_rows
-from afc_mujoco.recording import CONTROLLER_COLORS, RECORDING_FILE, REFERENCE, RecordingContents, read_recording
+from afc_mujoco.paper.bench import record_rows
+from afc_mujoco.recording.recording import CONTROLLER_COLORS, RECORDING_FILE, REFERENCE, RecordingContents, read_recording
 from afc_mujoco.results import OutputError, prepare_output_dir, write_atomic
 
 RESULTS_FILE = "results.json"

@@ -74,14 +74,14 @@ from typing import Any
 
 import numpy as np
 
-from afc_mujoco.disturbances import DisturbanceSet
-from afc_mujoco.inertia import MujocoInertiaDiagonal
-from afc_mujoco.kinematics import TwoLinkKinematics
-from afc_mujoco.model import ArmVariant, build_batch, load_arm_model
-from afc_mujoco.paper import DISTURBANCE_CASES
+from afc_mujoco.disturbances.base import DisturbanceSet
+from afc_mujoco.controllers.dynamics import MujocoInertiaDiagonal
+from afc_mujoco.arms.kinematics import TwoLinkKinematics
+from afc_mujoco.arms.model import ArmVariant, build_batch, load_arm_model
+from afc_mujoco.paper.table import DISTURBANCE_CASES
 from afc_mujoco.results import OutputError, case_record, create_temporary, versions
-from afc_mujoco.scenario import Scenario
-from afc_mujoco.simulation import ScenarioResult, TraceBlock
+from afc_mujoco.sim.scenario import Scenario
+from afc_mujoco.sim.simulation import ScenarioResult, TraceBlock
 
 RECORDING_FILE = "recording.rrd"
 APPLICATION_ID = "afc_mujoco"
@@ -662,8 +662,8 @@ def _stop_idle_processes() -> None:
         _RecordingProcess.idle.pop().stop(kill=False)
 
 
-_SERVE = (f"import sys; sys.path.insert(0, {str(Path(__file__).resolve().parent.parent)!r}); "
-          "from afc_mujoco.recording import _serve; _serve()")
+_SERVE = (f"import sys; sys.path.insert(0, {str(Path(__file__).resolve().parents[2])!r}); "
+          "from afc_mujoco.recording.recording import _serve; _serve()")
 
 
 def _serve() -> None:

@@ -15,17 +15,17 @@ from rich.console import Console
 from rich.table import Table
 
 from afc_mujoco import __version__
-from afc_mujoco.bench import RunReport, bench_scenarios, run_scenarios, table_rows, write_results
-from afc_mujoco.controllers import AFCGains, PDGains
-from afc_mujoco.disturbances import ConstantTorque, Disturbance, HarmonicForce, Spring
-from afc_mujoco.figures import ReportError, write_report
-from afc_mujoco.recording import RECORDING_FILE, StreamedRecording, ViewerError, viewer_command
+from afc_mujoco.paper.bench import RunReport, bench_scenarios, run_scenarios, table_rows, write_results
+from afc_mujoco.controllers.base import AFCGains, PDGains
+from afc_mujoco.disturbances.base import ConstantTorque, Disturbance, HarmonicForce, Spring
+from afc_mujoco.recording.figures import ReportError, write_report
+from afc_mujoco.recording.recording import RECORDING_FILE, StreamedRecording, ViewerError, viewer_command
 from afc_mujoco.results import OutputError, prepare_output_dir
-from afc_mujoco.scenario import INTEGRATORS, Scenario, ScenarioError, SimulationSettings
-from afc_mujoco.simulation import simulate
-from afc_mujoco.executors import ClusterError
-from afc_mujoco.sweep import SweepError
-from afc_mujoco.sweep_cli import sweep as sweep_command
+from afc_mujoco.sim.scenario import INTEGRATORS, Scenario, ScenarioError, SimulationSettings
+from afc_mujoco.sim.simulation import simulate
+from afc_mujoco.sweep.executors import ClusterError
+from afc_mujoco.sweep.spec import SweepError
+from afc_mujoco.sweep.cli import sweep as sweep_command
 
 app = typer.Typer(
     help="Active Force Control vs PD on the Mailah-Hewit-Meeran two-link arm, simulated in MuJoCo.",

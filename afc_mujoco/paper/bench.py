@@ -7,11 +7,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from afc_mujoco.controllers import AFCGains, PDGains
-from afc_mujoco.paper import DISTURBANCE_CASES, PAPER_DISTURBANCES, Claim, check_claims
+from afc_mujoco.controllers.base import AFCGains, PDGains
+from afc_mujoco.paper.table import DISTURBANCE_CASES, PAPER_DISTURBANCES, Claim, check_claims
 from afc_mujoco.results import case_record, versions, write_json
-from afc_mujoco.scenario import Scenario, SimulationSettings
-from afc_mujoco.simulation import ScenarioResult, simulate
+from afc_mujoco.sim.scenario import Scenario, SimulationSettings
+from afc_mujoco.sim.simulation import ScenarioResult, simulate
 
 def bench_scenarios(afc: AFCGains, pd: PDGains, simulation: SimulationSettings) -> list[Scenario]:
     """The eight cases of Table 1 with the given controllers and settings."""

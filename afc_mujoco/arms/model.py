@@ -25,9 +25,9 @@ def arm_model_path() -> Path:
     try:
         path = Path(str(importlib.resources.files("afc_mujoco.models") / ARM_MODEL_FILE))
     except ModuleNotFoundError:
-        path = Path(__file__).resolve().parent.parent / "models" / ARM_MODEL_FILE
+        path = Path(__file__).resolve().parents[2] / "models" / ARM_MODEL_FILE
     if not path.is_file():
-        path = Path(__file__).resolve().parent.parent / "models" / ARM_MODEL_FILE
+        path = Path(__file__).resolve().parents[2] / "models" / ARM_MODEL_FILE
     return path
 
 

@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from afc_mujoco.results import prepare_output_dir
-from afc_mujoco.sweep import PARAMETERS, FigureSpec, format_value
+from afc_mujoco.sweep.spec import PARAMETERS, FigureSpec, format_value
 
 MAX_PANELS = 16
 MAX_LINES = 12

@@ -10,7 +10,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from afc_mujoco.model import BatchModel
+from afc_mujoco.arms.model import BatchModel
 
 
 class MujocoInertiaDiagonal:

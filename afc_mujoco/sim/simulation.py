@@ -17,11 +17,11 @@ from itertools import groupby
 import mujoco
 import numpy as np
 
-from afc_mujoco.controllers import AFCController, AFCGains, Measurement, PDController, ReferenceSample
-from afc_mujoco.disturbances import DisturbanceSet, Spring
-from afc_mujoco.inertia import MujocoInertiaDiagonal
-from afc_mujoco.kinematics import TwoLinkKinematics
-from afc_mujoco.metrics import (
+from afc_mujoco.controllers.base import AFCController, AFCGains, Measurement, PDController, ReferenceSample
+from afc_mujoco.disturbances.base import DisturbanceSet, Spring
+from afc_mujoco.controllers.dynamics import MujocoInertiaDiagonal
+from afc_mujoco.arms.kinematics import TwoLinkKinematics
+from afc_mujoco.sim.metrics import (
     MAX_CURRENT_A,
     MAX_JOINT_SPEED_RAD_S,
     MAX_TRACK_ERROR_M,
@@ -30,9 +30,9 @@ from afc_mujoco.metrics import (
     diverged_current,
     diverged_state,
 )
-from afc_mujoco.model import ArmVariant, BatchModel, build_batch
-from afc_mujoco.path import JointReference, joint_reference
-from afc_mujoco.scenario import INTEGRATORS, Scenario
+from afc_mujoco.arms.model import ArmVariant, BatchModel, build_batch
+from afc_mujoco.arms.path import JointReference, joint_reference
+from afc_mujoco.sim.scenario import INTEGRATORS, Scenario
 
 ProgressCallback = Callable[[int], None]
 BLOCK_STEPS = 1000  # steps per TraceBlock handed to on_block while a batch runs

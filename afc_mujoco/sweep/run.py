@@ -29,11 +29,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol, TextIO
 
-from afc_mujoco.executors import DEFAULT_BATCH_SIZE, Batch, Executor, plan_batches
-from afc_mujoco.metrics import TrackingMetrics
+from afc_mujoco.sweep.executors import DEFAULT_BATCH_SIZE, Batch, Executor, plan_batches
+from afc_mujoco.sim.metrics import TrackingMetrics
 from afc_mujoco.results import case_record, prepare_output_dir, versions, write_atomic, write_json
-from afc_mujoco.simulation import ScenarioResult
-from afc_mujoco.sweep import (
+from afc_mujoco.sim.simulation import ScenarioResult
+from afc_mujoco.sweep.spec import (
     PARAMETERS,
     FigureSpec,
     Point,
@@ -451,7 +451,7 @@ def _finish(folder: RunFolder, plan: Plan, scenarios: Sequence[Any], records: di
     if complete:
         folder.marker.unlink(missing_ok=True)
         if draw:
-            from afc_mujoco.sweep_figures import FigureError, draw_sweep_figures
+            from afc_mujoco.sweep.figures import FigureError, draw_sweep_figures
 
             try:
                 figure_paths = tuple(draw_sweep_figures(out / "results.json", plan.figures, out / "figures"))

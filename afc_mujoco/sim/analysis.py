@@ -18,12 +18,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from afc_mujoco.controllers import AFCGains
-from afc_mujoco.inertia import MujocoInertiaDiagonal
-from afc_mujoco.kinematics import TwoLinkKinematics
-from afc_mujoco.model import ArmVariant, build_batch
-from afc_mujoco.path import CirclePath, joint_reference
-from afc_mujoco.scenario import INTEGRATORS
+from afc_mujoco.controllers.base import AFCGains
+from afc_mujoco.controllers.dynamics import MujocoInertiaDiagonal
+from afc_mujoco.arms.kinematics import TwoLinkKinematics
+from afc_mujoco.arms.model import ArmVariant, build_batch
+from afc_mujoco.arms.path import CirclePath, joint_reference
+from afc_mujoco.sim.scenario import INTEGRATORS
 
 
 def coupling_eigenvalues(h: np.ndarray) -> np.ndarray:

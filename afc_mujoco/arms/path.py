@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from afc_mujoco.kinematics import TwoLinkKinematics
+from afc_mujoco.arms.kinematics import TwoLinkKinematics
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -48,10 +48,10 @@ from typing import Any
 
 import numpy as np
 
-from afc_mujoco.controllers import INERTIA_MODELS, AFCGains, PDGains
-from afc_mujoco.disturbances import DISTURBANCE_KINDS, ConstantTorque, Disturbance, HarmonicForce, Spring
-from afc_mujoco.model import load_arm_model
-from afc_mujoco.scenario import INTEGRATORS, Scenario, ScenarioError, SimulationSettings
+from afc_mujoco.controllers.base import INERTIA_MODELS, AFCGains, PDGains
+from afc_mujoco.disturbances.base import DISTURBANCE_KINDS, ConstantTorque, Disturbance, HarmonicForce, Spring
+from afc_mujoco.arms.model import load_arm_model
+from afc_mujoco.sim.scenario import INTEGRATORS, Scenario, ScenarioError, SimulationSettings
 
 
 class SweepError(ValueError):

@@ -12,10 +12,10 @@ from typing import Any
 
 import mujoco
 
-from afc_mujoco.controllers import INERTIA_MODELS, AFCGains, PDGains
-from afc_mujoco.disturbances import ConstantTorque, Disturbance, HarmonicForce, Spring
-from afc_mujoco.model import nominal_payload_mass_kg
-from afc_mujoco.path import CirclePath
+from afc_mujoco.controllers.base import INERTIA_MODELS, AFCGains, PDGains
+from afc_mujoco.disturbances.base import ConstantTorque, Disturbance, HarmonicForce, Spring
+from afc_mujoco.arms.model import nominal_payload_mass_kg
+from afc_mujoco.arms.path import CirclePath
 
 INTEGRATORS: dict[str, mujoco.mjtIntegrator] = {
     "euler": mujoco.mjtIntegrator.mjINT_EULER,

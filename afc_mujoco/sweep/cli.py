@@ -13,9 +13,9 @@ from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
-from afc_mujoco.executors import DEFAULT_BATCH_SIZE, DaskExecutor, LocalExecutor
-from afc_mujoco.sweep import SweepError, build_spec, parameter_table
-from afc_mujoco.sweep_run import PlainProgress, RichProgress, SweepInterrupted, SweepProgress, run_sweep
+from afc_mujoco.sweep.executors import DEFAULT_BATCH_SIZE, DaskExecutor, LocalExecutor
+from afc_mujoco.sweep.spec import SweepError, build_spec, parameter_table
+from afc_mujoco.sweep.run import PlainProgress, RichProgress, SweepInterrupted, SweepProgress, run_sweep
 
 
 class ExecutorName(str, Enum):
