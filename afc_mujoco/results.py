@@ -12,11 +12,12 @@ from typing import Any
 import mujoco
 
 from afc_mujoco import __version__
+from afc_mujoco.errors import AfcMujocoError
 from afc_mujoco.paper.table import paper_mean_error_m
 from afc_mujoco.sim.simulation import ScenarioResult
 
 
-class OutputError(OSError):
+class OutputError(AfcMujocoError, OSError):
     """An output folder or file cannot be written."""
 
 

@@ -19,8 +19,8 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from afc_mujoco.controllers import AFCGains, PDGains
 from afc_mujoco.paper.bench import bench_scenarios
-from afc_mujoco.controllers.base import AFCGains, PDGains
 from afc_mujoco.sim.scenario import SimulationSettings
 from afc_mujoco.sim.simulation import BatchRun
 

@@ -9,10 +9,10 @@ that the linearised discrete loop predicts (afc_mujoco.sim.analysis). README.md 
 
 from __future__ import annotations
 
-from afc_mujoco.sim.analysis import c_bound_along_path, critical_c, path_inertia
-from afc_mujoco.controllers.base import AFCGains, PDGains
-from afc_mujoco.paper.table import DISTURBANCE_CASES, PAPER_DISTURBANCES, TABLE_1_MEAN_ERROR_M
 from afc_mujoco.arms.path import CirclePath
+from afc_mujoco.controllers import AFCGains, PDGains
+from afc_mujoco.paper.table import DISTURBANCE_CASES, PAPER_DISTURBANCES, TABLE_1_MEAN_ERROR_M
+from afc_mujoco.sim.analysis import c_bound_along_path, critical_c, path_inertia
 from afc_mujoco.sim.scenario import Scenario, SimulationSettings
 from afc_mujoco.sim.simulation import simulate
 

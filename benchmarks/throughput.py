@@ -30,13 +30,14 @@ from pathlib import Path
 
 import mujoco
 
+from afc_mujoco.controllers import AFCGains
 from afc_mujoco.paper.table import PAPER_DISTURBANCES
-from afc_mujoco.controllers.base import AFCGains
-from afc_mujoco.sweep.executors import DEFAULT_BATCH_SIZE, Batch, LocalExecutor, largest_first, plan_batches
 from afc_mujoco.sim.scenario import Scenario, SimulationSettings
 from afc_mujoco.sim.simulation import BatchRun
-from afc_mujoco.sweep.spec import build_spec, scenarios_of
+from afc_mujoco.sweep.executors import DEFAULT_BATCH_SIZE, Batch, LocalExecutor, largest_first, plan_batches
+from afc_mujoco.sweep.parameters import scenarios_of
 from afc_mujoco.sweep.run import run_sweep
+from afc_mujoco.sweep.spec import build_spec
 
 LOAD_AT_START = os.getloadavg()
 GOAL_RATIO = 0.70

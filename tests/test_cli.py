@@ -37,8 +37,8 @@ def test_identical_runs_give_byte_identical_results(run_cli, tmp_path: Path) -> 
 
 
 def test_options_reach_the_scenarios(run_cli, tmp_path: Path) -> None:
-    args = ["bench", *SHORT, "--c", "0.6", "--kc", "0.9", "--timestep", "0.002", "--integrator",
-            "euler", "--feedforward", "--out", str(tmp_path)]
+    args = ["bench", *SHORT, "-p", "afc.c=0.6", "-p", "kc=0.9", "--timestep", "0.002", "--integrator",
+            "euler", "-p", "afc.feedforward=true", "--out", str(tmp_path)]
     assert run_cli(*args)[0] == 0
     afc = json.loads((tmp_path / "results.json").read_text())["cases"][0]["parameters"]
     assert afc["gains"]["c"] == 0.6 and afc["gains"]["kc"] == 0.9 and afc["gains"]["feedforward"] is True
@@ -47,7 +47,7 @@ def test_options_reach_the_scenarios(run_cli, tmp_path: Path) -> None:
 
 def test_check_passes_at_paper_settings_and_fails_when_afc_is_unstable(run_cli, tmp_path: Path) -> None:
     assert run_cli("bench", *SHORT, "--check", "--out", str(tmp_path / "ok"))[0] == 0
-    code, out, _ = run_cli("bench", *SHORT, "--check", "--c", "1.5",
+    code, out, _ = run_cli("bench", *SHORT, "--check", "-p", "afc.c=1.5",
                           "--out", str(tmp_path / "bad"))
     assert code == 1
     assert "FAIL" in out and "UNSTABLE" in out
@@ -60,8 +60,10 @@ def test_check_passes_at_paper_settings_and_fails_when_afc_is_unstable(run_cli, 
 
 
 @pytest.mark.parametrize("args", [
-    ["--c", "-1"], ["--c", "0"], ["--c", "nan"], ["--kc", "inf"], ["--timestep", "0"],
-    ["--duration", "-2"], ["--integrator", "leapfrog"], ["--c", "abc"], ["--nonsense"],
+    ["-p", "afc.c=-1"], ["-p", "afc.c=0"], ["-p", "afc.c=nan"], ["-p", "afc.kc=inf"], ["--timestep", "0"],
+    ["--duration", "-2"], ["--integrator", "leapfrog"], ["-p", "afc.c=abc"], ["--nonsense"],
+    ["--controllers", "afc,lqr"], ["--disturbances", "none,wind"], ["-p", "pid.bandwidth_rad_s=10"],
+    ["--controllers", "nowhere.py:Controller"],
 ])
 def test_bad_input_is_one_line_exit_2_and_no_results(run_cli, tmp_path: Path, args: list[str]) -> None:
     code, out, err = run_cli("bench", *SHORT, *args, "--out", str(tmp_path / "o"))
@@ -79,8 +81,9 @@ def test_unwritable_output_folder_is_a_one_line_error(run_cli, tmp_path: Path) -
 
 
 @pytest.mark.parametrize("args", [
-    ["--controller", "lqr"], ["--disturbance", "wind"], ["--spring-stiffness", "nan"],
-    ["--kp", "-5"], ["--controller", "pd", "--kd", "0"],
+    ["--controller", "lqr"], ["--disturbance", "wind"], ["-p", "spring.stiffness_n_per_m=nan"],
+    ["-p", "afc.kp=-5"], ["--controller", "pd", "-p", "pd.kd=0"], ["-p", "afc.c=0.5,0.8"],
+    ["--disturbance", "none"],
 ])
 def test_run_rejects_bad_scenarios(run_cli, tmp_path: Path, args: list[str]) -> None:
     code, _, err = run_cli("run", *SHORT, "--disturbance", "spring", *args,
@@ -91,7 +94,7 @@ def test_run_rejects_bad_scenarios(run_cli, tmp_path: Path, args: list[str]) -> 
 
 def test_run_combines_disturbances_with_their_parameters(run_cli, tmp_path: Path) -> None:
     args = ["run", *SHORT, "--controller", "pd", "--disturbance", "torque", "--disturbance", "harmonic",
-            "--torque-nm", "2", "-3", "--harmonic-amplitude", "4", "--harmonic-frequency", "6",
+            "-p", "torque.torque_nm=2;-3", "-p", "harmonic.amplitude_n=4", "-p", "harmonic_frequency_rad_s=6",
             "--out", str(tmp_path)]
     assert run_cli(*args)[0] == 0
     (case,) = json.loads((tmp_path / "results.json").read_text())["cases"]
@@ -104,9 +107,9 @@ def test_run_combines_disturbances_with_their_parameters(run_cli, tmp_path: Path
 
 
 @pytest.mark.parametrize("args", [
-    ["--controller", "pd", "--kp", "500"],
-    ["--controller", "pd", "--harmonic-amplitude", "30"],
-    ["--controller", "afc", "--kc", "0.5"],
+    ["--controller", "pd", "-p", "pd.kp=500"],
+    ["--controller", "pd", "-p", "harmonic.amplitude_n=30"],
+    ["--controller", "afc", "-p", "afc.kc=0.5"],
 ])
 def test_paper_value_only_for_the_papers_own_case(run_cli, tmp_path: Path, args: list[str]) -> None:
     base = ["run", *SHORT, "--disturbance", "harmonic", "--out"]
@@ -122,19 +125,34 @@ def test_results_give_the_simulated_payload_and_reject_bad_disturbances(run_cli,
     assert run_cli("run", *SHORT, "--out", str(tmp_path))[0] == 0
     (case,) = json.loads((tmp_path / "results.json").read_text())["cases"]
     assert case["parameters"]["payload_mass_kg"] == 0.1  # the MJCF's, stated rather than null
-    for args in (["--disturbance", "spring", "--spring-stiffness", "-5"],
-                 ["--disturbance", "harmonic", "--harmonic-frequency", "-1"],
-                 ["--disturbance", "torque", "--torque-nm", "1e300", "0"]):
+    for args in (["--disturbance", "spring", "-p", "spring.stiffness_n_per_m=-5"],
+                 ["--disturbance", "harmonic", "-p", "harmonic.frequency_rad_s=-1"],
+                 ["--disturbance", "torque", "-p", "torque.torque_nm=1e300;0"]):
         code, _, err = run_cli("run", *SHORT, *args, "--out", str(tmp_path / "bad"))
         assert code == 2 and len(err.strip().splitlines()) == 1
 
 
 @pytest.mark.parametrize(("args", "message"), [
-    (["--controller", "pd", "--c", "0.5"], "--c applies to AFC only, not to --controller pd"),
-    (["--spring-stiffness", "10"], "--spring-stiffness applies to the spring disturbance: add --disturbance spring"),
-    (["--harmonic-amplitude", "nan"], "--harmonic-amplitude applies to the harmonic disturbance"),
+    (["--controller", "pd", "-p", "afc.c=0.5"], "parameter 'afc.c' applies only to the afc controller"),
+    (["-p", "spring.stiffness_n_per_m=10"],
+     "parameter 'spring.stiffness_n_per_m' applies only to scenarios with the spring disturbance"),
+    (["-p", "harmonic.amplitude_n=3"], "parameter 'harmonic.amplitude_n' applies only to scenarios with the harmonic"),
 ])
 def test_run_refuses_options_that_do_not_apply(run_cli, tmp_path: Path, args: list[str], message: str) -> None:
     code, _, err = run_cli("run", *SHORT, *args, "--out", str(tmp_path))
     assert code == 2 and message in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "results.json").exists()
+
+
+def test_bench_runs_a_field_of_controllers_and_disturbances(run_cli, tmp_path: Path) -> None:
+    args = ["bench", "--duration", "0.5", "--no-record", "--controllers", "afc,pid,ctc,tdc,dob",
+            "--disturbances", "none,friction,payload,spring+torque", "--out", str(tmp_path)]
+    code, out, err = run_cli(*args)
+    assert code == 0, err
+    cases = json.loads((tmp_path / "results.json").read_text())["cases"]
+    assert [(c["controller"], c["disturbance"]) for c in cases] == [
+        (c, d) for c in ("afc", "pid", "ctc", "tdc", "dob") for d in ("none", "friction", "payload", "spring+torque")]
+    assert all(c["stable"] for c in cases if c["controller"] in ("afc", "tdc", "dob"))
+    assert all(c["paper_mean_error_m"] is None for c in cases if c["controller"] != "afc")
+    for name in ("pid", "ctc", "tdc", "dob"):
+        assert name in out

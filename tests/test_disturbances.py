@@ -3,14 +3,15 @@ against J^T F with J from mj_jacSite and from the closed form."""
 
 from __future__ import annotations
 
+import closed_form as cf
 import mujoco
 import numpy as np
 import pytest
 
-import closed_form as cf
-from afc_mujoco.disturbances.base import ConstantTorque, DisturbanceSet, HarmonicForce, Spring
 from afc_mujoco.arms.kinematics import TwoLinkKinematics
 from afc_mujoco.arms.model import ArmVariant, build_batch, load_arm_model
+from afc_mujoco.disturbances import ConstantTorque, HarmonicForce, Spring
+from afc_mujoco.disturbances.base import joint_torque
 
 RK4 = mujoco.mjtIntegrator.mjINT_RK4
 POSES = [(0.0, 0.5), (0.4, 1.1), (-1.3, 2.5), (2.9, -0.6), (1.0, 3.0)]
@@ -82,11 +83,9 @@ def test_spring_tendon_passive_force(pose, stiffness, anchor):
 
 
 def test_spring_variants_per_arm_in_a_batch():
-    variants = [
-        ArmVariant(spring_stiffness_n_per_m=250.0, spring_anchor_m=(0.25, 0.1)),
-        ArmVariant(),
-        ArmVariant(spring_stiffness_n_per_m=40.0, spring_anchor_m=(0.0, 0.35)),
-    ]
+    springs = [Spring(stiffness_n_per_m=250.0, anchor_m=(0.25, 0.1)), None,
+               Spring(stiffness_n_per_m=40.0, anchor_m=(0.0, 0.35))]
+    variants = [ArmVariant(edits=(s,) if s else ()) for s in springs]
     batch = build_batch(variants, timestep_s=0.001, integrator=RK4)
     model = batch.model
     data = mujoco.MjData(model)
@@ -94,8 +93,10 @@ def test_spring_variants_per_arm_in_a_batch():
     data.qpos[:] = q.ravel()
     mujoco.mj_forward(model, data)
     passive = batch.reshape(data.qfrc_passive)
-    for i, v in enumerate(variants):
-        force = -v.spring_stiffness_n_per_m * (cf.end_point(q[i]) - np.array(v.spring_anchor_m))
+    for i, spring in enumerate(springs):
+        if spring is None:
+            continue
+        force = -spring.stiffness_n_per_m * (cf.end_point(q[i]) - np.array(spring.anchor_m))
         np.testing.assert_allclose(passive[i], cf.jacobian(q[i]).T @ force, rtol=1e-9, atol=1e-12)
     np.testing.assert_array_equal(passive[1], 0)
 
@@ -132,19 +133,19 @@ def test_disturbance_set_joint_torque_equals_independent_computation():
     rng = np.random.default_rng(7)
     q = np.column_stack([rng.uniform(-3, 3, 30), rng.uniform(0.1, 3, 30)]).reshape(6, 5, 2)
     t = np.linspace(0.0, 1.7, 6)
-    got = DisturbanceSet(per_arm).joint_torque(TwoLinkKinematics(l1=cf.L1, l2=cf.L2), q, t)
+    kinematics = TwoLinkKinematics(l1=cf.L1, l2=cf.L2)
+    got = np.stack([joint_torque(ds, kinematics, q[:, i], np.zeros((6, 2)), t) for i, ds in enumerate(per_arm)], axis=1)
     assert got.shape == (6, 5, 2)
     np.testing.assert_allclose(got, _independent_joint_torque(per_arm, q, t), rtol=1e-12, atol=1e-12)
     np.testing.assert_array_equal(got[:, 3], 0)
     np.testing.assert_allclose(got[:, 0], 10.0, rtol=0, atol=0)
 
 
-def test_disturbance_set_force_and_spring_arrays():
-    ds = DisturbanceSet([(HarmonicForce(amplitude_n=15.0, frequency_rad_s=5.0),),
-                         (HarmonicForce(amplitude_n=2.0, direction=(0.0, -2.0)),
-                          Spring(stiffness_n_per_m=10.0, anchor_m=(1.0, 2.0)))])
-    assert ds.has_force
-    np.testing.assert_allclose(ds.end_point_force(0.3), [[15 * np.sin(1.5), 0.0], [0.0, -2 * np.sin(1.5)]], atol=1e-14)
+def test_harmonic_and_spring_forces():
+    np.testing.assert_allclose(HarmonicForce(amplitude_n=15.0, frequency_rad_s=5.0).force(np.array([0.3])),
+                               [[15 * np.sin(1.5), 0.0]], atol=1e-14)
+    np.testing.assert_allclose(HarmonicForce(amplitude_n=2.0, direction=(0.0, -2.0)).force(np.array([0.3])),
+                               [[0.0, -2 * np.sin(1.5)]], atol=1e-14)
     p = np.array([[0.2, 0.1], [0.5, 0.5]])
-    np.testing.assert_allclose(ds.spring_force(p), [[0.0, 0.0], [5.0, 15.0]], atol=1e-14)
-    assert not DisturbanceSet([(ConstantTorque(),), (Spring(),)]).has_force
+    np.testing.assert_allclose(Spring(stiffness_n_per_m=10.0, anchor_m=(1.0, 2.0)).force(p),
+                               [[8.0, 19.0], [5.0, 15.0]], atol=1e-14)

@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from afc_mujoco.recording import figures
-from afc_mujoco.paper.bench import bench_scenarios, run_scenarios, table_rows
 from afc_mujoco.cli.app import app, main
-from afc_mujoco.controllers.base import AFCGains, PDGains
+from afc_mujoco.controllers import AFCGains, PDGains
+from afc_mujoco.paper.bench import bench_scenarios, run_scenarios, table_rows
+from afc_mujoco.recording import figures
 from afc_mujoco.results import case_record
 from afc_mujoco.sim.scenario import SimulationSettings
 

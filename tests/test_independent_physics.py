@@ -19,13 +19,13 @@ from __future__ import annotations
 
 import math
 
+import closed_form as cf
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-import closed_form as cf
-from afc_mujoco.controllers.base import AFCGains, PDGains
-from afc_mujoco.disturbances.base import ConstantTorque, HarmonicForce, Spring
+from afc_mujoco.controllers import AFCGains, PDGains
+from afc_mujoco.disturbances import ConstantTorque, HarmonicForce, Spring
 from afc_mujoco.sim.scenario import Scenario, SimulationSettings
 from afc_mujoco.sim.simulation import simulate
 

@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import mujoco
 import numpy as np
+from helpers import controller_for
 
-from afc_mujoco.sim.analysis import c_bound_along_path, coupling_eigenvalues
-from afc_mujoco.controllers.base import AFCGains
-from afc_mujoco.disturbances.base import ConstantTorque
 from afc_mujoco.arms.kinematics import TwoLinkKinematics
 from afc_mujoco.arms.model import load_arm_model
 from afc_mujoco.arms.path import CirclePath, joint_reference
+from afc_mujoco.controllers import AFCGains
+from afc_mujoco.disturbances import ConstantTorque
+from afc_mujoco.sim.analysis import c_bound_along_path, coupling_eigenvalues
 from afc_mujoco.sim.scenario import Scenario, SimulationSettings
 from afc_mujoco.sim.simulation import simulate
 
@@ -69,10 +70,10 @@ def test_simulated_afc_respects_the_bound_for_a_heavy_payload() -> None:
 
 def test_linearised_loop_matches_mujoco_near_a_frozen_pose() -> None:
     """Iterating the 6x6 loop map reproduces MuJoCo + AFCController for a small regulation error."""
-    from afc_mujoco.sim.analysis import afc_loop_matrix, spectral_radius
-    from afc_mujoco.controllers.base import AFCController, Measurement, ReferenceSample
-    from afc_mujoco.controllers.dynamics import MujocoInertiaDiagonal
     from afc_mujoco.arms.model import ArmVariant, build_batch
+    from afc_mujoco.controllers import Measurement, ReferenceSample
+    from afc_mujoco.controllers.afc import AFCController
+    from afc_mujoco.sim.analysis import afc_loop_matrix, spectral_radius
     from afc_mujoco.sim.scenario import INTEGRATORS
 
     step = 0.001
@@ -81,18 +82,18 @@ def test_linearised_loop_matches_mujoco_near_a_frozen_pose() -> None:
     pose, offset = np.array([0.3, 1.2]), np.array([2e-5, -1e-5])
     for c, steps in ((0.8, 200), (1.0, 25)):  # stable at this pose, and growing about 1.4x a step
         gains = AFCGains(c=c)
-        inertia = MujocoInertiaDiagonal(batch)
-        controller = AFCController([gains], batch.motor_gear, inertia)
+        controller = controller_for(AFCController, [gains], batch)
+        h_pose = controller.dynamics.mass_matrix(pose[None])[0].copy()
         reference = ReferenceSample(q=pose, qd=np.zeros(2), qdd=np.zeros(2))
         mujoco.mj_resetData(model, data)
         data.qpos[:] = pose + offset
-        loop = afc_loop_matrix(inertia.matrix(pose[None])[0], gains, step)
-        assert (spectral_radius(inertia.matrix(pose[None])[0], gains, step) > 1.0) == (c > 0.9)
+        loop = afc_loop_matrix(h_pose, gains, step)
+        assert (spectral_radius(h_pose, gains, step) > 1.0) == (c > 0.9)
         x = np.concatenate([offset, np.zeros(4)])
         qdd, torque, last_qd = np.zeros((1, 2)), np.zeros((1, 2)), np.zeros(2)
         for _ in range(steps):
             measured = Measurement(data.qpos[None].copy(), data.qvel[None].copy(), qdd, torque)
-            data.ctrl[:] = controller.currents(measured, reference, slice(0, 1))[0]
+            data.ctrl[:] = controller.currents(measured, reference)[0]
             mujoco.mj_step(model, data)
             qdd = ((data.qvel - last_qd) / step)[None]
             last_qd = data.qvel.copy()

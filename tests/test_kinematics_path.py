@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
+import closed_form as cf
 import mujoco
 import numpy as np
 import pytest
 
-import closed_form as cf
 from afc_mujoco.arms.kinematics import TwoLinkKinematics
 from afc_mujoco.arms.model import load_arm_model
 from afc_mujoco.arms.path import CirclePath, joint_reference

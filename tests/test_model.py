@@ -6,13 +6,13 @@ expected values from the package.
 
 from __future__ import annotations
 
+import closed_form as cf
 import mujoco
 import numpy as np
 import pytest
 
-import closed_form as cf
-from afc_mujoco.controllers.dynamics import MujocoInertiaDiagonal
 from afc_mujoco.arms.model import ArmVariant, build_batch, load_arm_model
+from afc_mujoco.controllers.dynamics import DynamicsModel
 
 RK4 = mujoco.mjtIntegrator.mjINT_RK4
 ELBOW_ANGLES = [0.0, 0.3, 1.0, np.pi / 2, 2.2, 3.0, -0.7]
@@ -205,7 +205,7 @@ def test_batch_reads_variant_payloads(payload_batch):
 
 def test_batch_mass_matrix_per_arm_equals_closed_form(payload_batch):
     q = np.array([[0.1, 0.4], [-0.8, 1.7], [2.0, 2.9], [0.5, -1.1]])  # (N, 2)
-    hm = MujocoInertiaDiagonal(payload_batch).matrix(q)
+    hm = DynamicsModel(payload_batch, slice(None)).mass_matrix(q)
     for i, mass in enumerate(PAYLOADS):
         np.testing.assert_allclose(hm[i], cf.inertia_matrix(q[i, 1], mass), rtol=1e-9, atol=0)
 
@@ -213,17 +213,16 @@ def test_batch_mass_matrix_per_arm_equals_closed_form(payload_batch):
 def test_batch_mass_matrix_payload_dependence(payload_batch):
     """H(payload) - H(payload 0) at the same pose: isolates how the payload enters H."""
     q = np.tile([0.7, 1.3], (len(PAYLOADS), 1))
-    hm = MujocoInertiaDiagonal(payload_batch).matrix(q)
+    hm = DynamicsModel(payload_batch, slice(None)).mass_matrix(q)
     for i, mass in enumerate(PAYLOADS):
         expected = cf.inertia_matrix(1.3, mass) - cf.inertia_matrix(1.3, 0.0)
         np.testing.assert_allclose(hm[i] - hm[0], expected, rtol=1e-9, atol=1e-15)
 
 
 def test_batch_diagonal_of_a_subset_of_arms(payload_batch):
-    inertia = MujocoInertiaDiagonal(payload_batch)
-    arms = np.array([1, 3])
+    arms = np.array([1, 2])
     q = np.array([[0.2, 2.1], [1.0, 0.5]])
-    diag = inertia(q, arms)
+    diag = DynamicsModel(payload_batch, slice(1, 3)).inertia_diagonal(q)
     for row, arm in enumerate(arms):
         expected = np.diagonal(cf.inertia_matrix(q[row, 1], PAYLOADS[arm]))
         np.testing.assert_allclose(diag[row], expected, rtol=1e-9, atol=0)
@@ -255,10 +254,15 @@ def test_batch_arms_are_independent(payload_batch):
 
 def test_controller_diagonal_is_exactly_mj_fullM_diagonal(payload_batch):
     """The per-step diag(H) read from MuJoCo's sparse d.M equals the diagonal mj_fullM gives, bit for bit."""
-    inertia = MujocoInertiaDiagonal(payload_batch)
+    dynamics = DynamicsModel(payload_batch, slice(None))
+    model, n = payload_batch.model, payload_batch.n_arms
     rng = np.random.default_rng(7)
     for _ in range(5):
-        q = rng.uniform(-3.0, 3.0, size=(payload_batch.n_arms, 2))
-        diag = inertia(q, np.arange(payload_batch.n_arms)).copy()
-        full = inertia.matrix(q)  # runs mj_fullM
+        q = rng.uniform(-3.0, 3.0, size=(n, 2))
+        diag = dynamics.inertia_diagonal(q).copy()
+        blocks = dynamics.mass_matrix(q).copy()
+        dense = np.zeros((model.nv, model.nv))
+        mujoco.mj_fullM(model, dynamics.data, dense)
+        full = dense.reshape(n, 2, n, 2)[np.arange(n), :, np.arange(n), :]
         np.testing.assert_array_equal(diag, np.diagonal(full, axis1=1, axis2=2))
+        np.testing.assert_array_equal(blocks, full)

@@ -11,18 +11,18 @@ import sys
 from collections import defaultdict
 from pathlib import Path
 
+import closed_form as cf
 import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 from typer.testing import CliRunner
 
-import closed_form as cf
-from afc_mujoco.recording import recording
-from afc_mujoco.paper.bench import bench_scenarios, run_scenarios
-from afc_mujoco.cli.app import app, main
-from afc_mujoco.controllers.base import AFCGains, PDGains
-from afc_mujoco.controllers.dynamics import MujocoInertiaDiagonal
 from afc_mujoco.arms.model import ArmVariant, build_batch
+from afc_mujoco.cli.app import app, main
+from afc_mujoco.controllers import AFCGains, PDGains
+from afc_mujoco.controllers.dynamics import DynamicsModel
+from afc_mujoco.paper.bench import bench_scenarios, run_scenarios
+from afc_mujoco.recording import recording
 from afc_mujoco.recording.recording import (
     RECORDING_FILE,
     REFERENCE_PATHS,
@@ -191,8 +191,8 @@ def test_vectorised_diag_h_equals_mujoco_at_every_pose(payload) -> None:
     q = np.random.default_rng(3).uniform(-np.pi, np.pi, (64, 2))
     batch = build_batch([ArmVariant(payload_mass_kg=payload)], timestep_s=STEP_S,
                         integrator=INTEGRATORS["rk4"])
-    inertia = MujocoInertiaDiagonal(batch)
-    expected = np.array([inertia(q[i : i + 1], np.arange(1))[0] for i in range(len(q))])
+    dynamics = DynamicsModel(batch, slice(None))
+    expected = np.array([dynamics.inertia_diagonal(q[i : i + 1])[0].copy() for i in range(len(q))])
     scenario = Scenario(payload_mass_kg=payload)
     np.testing.assert_allclose(recording.plant_inertia_diagonal(scenario, q), expected, rtol=1e-12, atol=1e-15)
 

@@ -5,15 +5,14 @@ from __future__ import annotations
 
 import dataclasses
 
+import closed_form as cf
 import mujoco
 import numpy as np
 import pytest
 
-import closed_form as cf
-from afc_mujoco.controllers import base as ctl
-from afc_mujoco.controllers.base import AFCGains, Measurement, PDGains
-from afc_mujoco.disturbances.base import ConstantTorque, DisturbanceSet, HarmonicForce, Spring
 from afc_mujoco.arms.model import load_arm_model
+from afc_mujoco.controllers import CONTROLLERS, AFCGains, Measurement, PDGains
+from afc_mujoco.disturbances import ConstantTorque, Disturbance, DisturbanceSet, HarmonicForce, Spring
 from afc_mujoco.sim.scenario import Scenario, SimulationSettings
 from afc_mujoco.sim.simulation import simulate
 
@@ -194,33 +193,35 @@ def test_measurement_carries_only_sensor_signals():
     assert [f.name for f in dataclasses.fields(Measurement)] == ["q", "qd", "qdd", "torque"]
 
 
-@pytest.mark.parametrize("gains", [PDGains(), AFCGains()])
-def test_controller_never_sees_the_disturbance(monkeypatch, gains):
-    """Record every call into the controller: its inputs are the true sensor readings only, and
-    its object holds no disturbance and not the simulation's MjData."""
+@pytest.mark.parametrize("controller", CONTROLLERS.names())
+def test_controller_never_sees_the_disturbance(monkeypatch, controller):
+    """Record every call into each registered controller: its inputs are the true sensor readings
+    only, and its object holds no disturbance and no MjData but its own dynamics model's."""
     calls: list[tuple[object, Measurement, object]] = []
-    name = "terms" if isinstance(gains, AFCGains) else "currents"
-    cls = ctl.AFCController if isinstance(gains, AFCGains) else ctl.PDController
-    original = getattr(cls, name)
+    cls = CONTROLLERS.get(controller)
+    original = cls.currents
 
-    def spy(self, m, ref, arms):
+    def spy(self, m, ref):
         # copies: the loop may hand the controller views of its live state
         frozen_m = Measurement(*(np.array(getattr(m, f.name)) for f in dataclasses.fields(Measurement)))
         calls.append((self, frozen_m, np.array(ref.q)))
-        return original(self, m, ref, arms)
+        return original(self, m, ref)
 
-    monkeypatch.setattr(cls, name, spy)
-    scenario = Scenario(controller=gains, disturbances=(ConstantTorque(),), simulation=_settings(0.3))
+    monkeypatch.setattr(cls, "currents", spy)
+    # 1 N m: small enough that every controller keeps to the path (CTC's error is H⁻¹ Td / Kp)
+    scenario = Scenario(controller=cls.parameters(), disturbances=(ConstantTorque(torque_nm=(1.0, 1.0)),),
+                        simulation=_settings(0.3))
     (result,) = simulate([scenario], keep_traces=True)
+    assert result.stable
     tr = result.traces
     n = len(tr.current_a)
     assert len(calls) == n
-    controller = calls[0][0]
-    for value in vars(controller).values():
-        assert not isinstance(value, DisturbanceSet | mujoco.MjData | ConstantTorque)
-    inertia = getattr(controller, "inertia_diagonal", None)
-    for value in vars(inertia).values() if inertia is not None else ():
-        assert not isinstance(value, DisturbanceSet)
+    controller_object = calls[0][0]
+    for value in vars(controller_object).values():
+        assert not isinstance(value, DisturbanceSet | mujoco.MjData | Disturbance)
+    dynamics = getattr(controller_object, "dynamics", None)
+    for value in vars(dynamics).values() if dynamics is not None else ():
+        assert not isinstance(value, DisturbanceSet | Disturbance)
     for k, (_, m, ref_q) in enumerate(calls):
         np.testing.assert_array_equal(m.q[0], tr.q[k])
         np.testing.assert_array_equal(m.qd[0], tr.qd[k])
@@ -230,7 +231,7 @@ def test_controller_never_sees_the_disturbance(monkeypatch, gains):
             np.testing.assert_array_equal(m.torque, 0.0)
         else:
             np.testing.assert_allclose(m.qdd[0], (tr.qd[k] - tr.qd[k - 1]) / H_S, rtol=1e-12, atol=1e-9)
-            # the joint-torque sensor reads the motor only (Kt I), not the 10 N m disturbance
+            # the joint-torque sensor reads the motor only (Kt I), not the 1 N m disturbance
             np.testing.assert_allclose(m.torque[0], cf.KT * tr.current_a[k - 1], rtol=1e-12, atol=1e-12)
 
 

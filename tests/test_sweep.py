@@ -15,14 +15,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from afc_mujoco.controllers.base import AFCGains
+from afc_mujoco.controllers import AFCGains
 from afc_mujoco.sweep.executors import Batch, LocalExecutor, plan_batches, run_batch
-from afc_mujoco.controllers.dynamics import MujocoInertiaDiagonal
+from afc_mujoco.controllers.dynamics import DynamicsModel
 from afc_mujoco.arms.model import ArmVariant, build_batch
 from afc_mujoco.sim.scenario import INTEGRATORS, Scenario, SimulationSettings
 from afc_mujoco.sim.simulation import simulate
-from afc_mujoco.sweep.spec import PARAMETERS, SweepError, build_spec, load_spec_file, scenarios_of
-from afc_mujoco.sweep.run import CSV_COLUMNS, SweepInterrupted, run_sweep
+from afc_mujoco.sweep.parameters import SweepError, parameters, scenarios_of
+from afc_mujoco.sweep.spec import build_spec, load_spec_file
+from afc_mujoco.sweep.run import METRICS, SweepInterrupted, run_sweep
 
 SHORT = "duration_s=0.3"
 
@@ -35,46 +36,50 @@ def values(spec, name):
 
 
 def test_ranges_lists_and_log_ranges():
-    assert build_spec(params=["c=0.1:0.3:3"]).grids[0].axes == (("c", (0.1, 0.2, 0.3)),)
-    assert build_spec(params=["c=0.4,0.8,1.2"]).grids[0].axes == (("c", (0.4, 0.8, 1.2)),)
+    assert build_spec(params=["afc.c=0.1:0.3:3"]).grids[0].axes == (("afc.c", (0.1, 0.2, 0.3)),)
+    assert build_spec(params=["afc.c=0.4,0.8,1.2"]).grids[0].axes == (("afc.c", (0.4, 0.8, 1.2)),)
     assert build_spec(params=["timestep_s=0.0005:0.002:3:log"]).grids[0].axes == (
         ("timestep_s", (0.0005, 0.001, 0.002)),)
-    assert build_spec(params=["feedforward=true,false"]).grids[0].axes == (("feedforward", (True, False)),)
+    assert build_spec(params=["afc.feedforward=true,false"]).grids[0].axes == (("afc.feedforward", (True, False)),)
+    assert build_spec(params=["torque.torque_nm=10;5,3"]).grids[0].axes == (
+        ("torque.torque_nm", ((10.0, 5.0), (3.0, 3.0))),)  # a vector; one number is every component
 
 
 def test_grid_is_the_product_last_parameter_fastest():
-    spec = build_spec(params=["c=0.4,0.8", "disturbance=none,torque", "payload_mass_kg=0.1,0.3"])
-    assert [(p["c"], p["disturbance"], p["payload_mass_kg"]) for p in spec.points()] == [
+    spec = build_spec(params=["afc.c=0.4,0.8", "disturbance=none,torque", "payload_mass_kg=0.1,0.3"])
+    assert [(p["afc.c"], p["disturbance"], p["payload_mass_kg"]) for p in spec.points()] == [
         (c, d, m) for c in (0.4, 0.8) for d in ("none", "torque") for m in (0.1, 0.3)]
 
 
 def test_parameters_that_do_not_apply_are_blank_and_not_duplicated():
-    points = build_spec(params=["controller=afc,pd", "c=0.4,0.8", "disturbance=none,spring"]).points()
+    points = build_spec(params=["controller=afc,pd", "afc.c=0.4,0.8", "disturbance=none,spring"]).points()
     assert len(points) == 2 * 2 + 2  # PD does not multiply by c
     pd = [p for p in points if p["controller"] == "pd"]
-    assert all(p["c"] is None and p["kc"] is None and p["pd_kp"] == 700.0 for p in pd)
+    assert all(p["afc.c"] is None and p["afc.kc"] is None and p["pd.kp"] == 700.0 for p in pd)
+    assert all(p["pd.kp"] is None for p in points if p["controller"] == "afc")
     none = [p for p in points if p["disturbance"] == "none"]
-    assert all(p["spring_stiffness_n_per_m"] is None for p in none)
-    assert all(p["spring_stiffness_n_per_m"] == 250.0 for p in points if p["disturbance"] == "spring")
+    assert all(p["spring.stiffness_n_per_m"] is None and p["spring.anchor_m"] is None for p in none)
+    assert all(p["spring.stiffness_n_per_m"] == 250.0 for p in points if p["disturbance"] == "spring")
 
 
 def test_every_scenario_parameter_reaches_the_scenario():
     spec = build_spec(params=[
-        "controller=afc", "c=0.7", "kc=0.9", "afc_kp=600", "afc_kd=400", "feedforward=true", "inertia_model=nominal",
-        "timestep_s=0.002", "integrator=euler", "duration_s=3", "payload_mass_kg=0.4",
-        "disturbance=torque+harmonic+spring", "torque_nm=4", "harmonic_amplitude_n=9", "harmonic_frequency_rad_s=3",
-        "harmonic_direction_deg=90", "spring_stiffness_n_per_m=120", "spring_anchor_x_m=0.2", "spring_anchor_y_m=0.05",
+        "controller=afc", "afc.c=0.7", "afc.kc=0.9", "afc.kp=600", "afc.kd=400", "afc.feedforward=true",
+        "afc.model=nominal", "timestep_s=0.002", "integrator=euler", "duration_s=3", "payload_mass_kg=0.4",
+        "disturbance=torque+harmonic+spring", "torque.torque_nm=4", "harmonic.amplitude_n=9",
+        "harmonic.frequency_rad_s=3", "harmonic.direction=0;1", "spring.stiffness_n_per_m=120",
+        "spring.anchor_m=0.2;0.05",
     ])
     (scenario,) = scenarios_of(spec.points())
-    assert scenario.controller == AFCGains(kp=600, kd=400, c=0.7, kc=0.9, feedforward=True, inertia_model="nominal")
+    assert scenario.controller == AFCGains(kp=600, kd=400, c=0.7, kc=0.9, feedforward=True, model="nominal")
     assert scenario.simulation == SimulationSettings(timestep_s=0.002, integrator="euler", duration_s=3.0)
     assert scenario.payload_mass_kg == 0.4
-    kinds = {d.kind: d for d in scenario.disturbances}
+    kinds = {d.name: d for d in scenario.disturbances}
     assert kinds["torque"].torque_nm == (4.0, 4.0)
     assert kinds["harmonic"].amplitude_n == 9 and kinds["harmonic"].frequency_rad_s == 3
     np.testing.assert_allclose(kinds["harmonic"].direction, (0.0, 1.0), atol=1e-15)
     assert kinds["spring"].stiffness_n_per_m == 120 and kinds["spring"].anchor_m == (0.2, 0.05)
-    pd = scenarios_of(build_spec(params=["controller=pd", "pd_kp=500", "pd_kd=3"]).points())[0]
+    pd = scenarios_of(build_spec(params=["controller=pd", "pd.kp=500", "pd.kd=3"]).points())[0]
     assert (pd.controller.kp, pd.controller.kd) == (500.0, 3.0)
 
 
@@ -198,7 +203,7 @@ def test_plant_inertia_model_tracks_the_payload_and_nominal_does_not(payload):
     for model, variant in (("plant", ArmVariant(payload_mass_kg=payload)), ("nominal", ArmVariant())):
         traces = _afc_inertia(payload, model)
         batch = build_batch([variant], timestep_s=0.001, integrator=INTEGRATORS["rk4"])
-        h = MujocoInertiaDiagonal(batch).matrix(traces.q[:1])[0]
+        h = DynamicsModel(batch, slice(None)).mass_matrix(traces.q[:1])[0]
         np.testing.assert_allclose(traces.inertia_estimate[0], c * np.diag(h), rtol=1e-14)
     assert not np.allclose(_afc_inertia(payload, "plant").inertia_estimate[0],
                            _afc_inertia(payload, "nominal").inertia_estimate[0])
@@ -246,7 +251,7 @@ def test_result_files_one_row_per_scenario_with_every_parameter(tmp_path):
     assert outcome.complete and outcome.scenarios_total == 12 and outcome.batches_total == 3
     with (tmp_path / "results.csv").open() as file:
         rows = list(csv.DictReader(file))
-    assert tuple(rows[0]) == CSV_COLUMNS
+    assert tuple(rows[0]) == ("index", *parameters(), *METRICS)
     assert [int(r["index"]) for r in rows] == list(range(12))
     assert {r["stable"] for r in rows} == {"true", "false"}
     for row, point in zip(rows, spec.points(), strict=True):
@@ -386,7 +391,7 @@ def test_sweep_command_bad_input_is_one_line_and_exit_2(run_cli, tmp_path):
 def test_sweep_command_lists_parameters(run_cli):
     code, out, _ = run_cli("sweep", "--list-parameters")
     assert code == 0
-    for name in PARAMETERS:
+    for name in parameters():
         assert name in out
 
 

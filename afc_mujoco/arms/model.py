@@ -11,6 +11,7 @@ import functools
 import importlib.resources
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Protocol
 
 import mujoco
 import numpy as np
@@ -42,37 +43,44 @@ def nominal_payload_mass_kg() -> float:
     return float(load_arm_model().body("payload").mass[0])
 
 
+class ArmEdit(Protocol):
+    """Something that changes one arm's MjSpec before the batch is compiled (e.g. a disturbance)."""
+
+    def edit_arm(self, arm: mujoco.MjSpec) -> None: ...
+
+
 @dataclass(frozen=True, kw_only=True)
 class ArmVariant:
-    """Physical parameters that may differ between the arms of one batch.
+    """What may differ between the arms of one batch.
 
     payload_mass_kg: mass of the point payload at the end point [kg]; None keeps the MJCF value.
-    spring_stiffness_n_per_m: stiffness of the zero-rest-length end-point spring [N/m] (0: none).
-    spring_anchor_m: world (x, y) of the spring's fixed end [m].
+    edits: changes to the arm's MjSpec (disturbances that live in the model: springs, friction).
     """
 
     payload_mass_kg: float | None = None
-    spring_stiffness_n_per_m: float = 0.0
-    spring_anchor_m: tuple[float, float] = (0.25, 0.1)
+    edits: tuple[ArmEdit, ...] = ()
 
 
 @dataclass(frozen=True)
 class BatchModel:
     """A compiled batch of N arms with the index arrays that address arm i's pieces.
 
-    Each arm has two hinge dofs, stored contiguously, so `qpos.reshape(N, 2)` is arm-major.
+    Each arm has n_joints hinge dofs, stored contiguously, so `qpos.reshape(N, n_joints)` is arm-major.
     """
 
     model: mujoco.MjModel
     n_arms: int
+    n_joints: int
+    dofs: np.ndarray  # (N, joints) dof index of each arm's joints
+    spring_tendon: np.ndarray  # (N,) tendon id of each arm's end-point spring
     payload_body: np.ndarray  # (N,) body id of each arm's payload (its centre of mass is the end point)
     tip_site: np.ndarray  # (N,) site id of each arm's end point
     torque_sensor_adr: np.ndarray  # (N, 2) sensordata addresses of the joint-torque sensors
     motor_gear: np.ndarray  # (N, 2) Kt of each motor [N m/A]
 
     def reshape(self, flat: np.ndarray) -> np.ndarray:
-        """View a (2N,) dof-ordered array as (N, 2)."""
-        return flat.reshape(self.n_arms, 2)
+        """View an (N·joints,) dof-ordered array as (N, joints)."""
+        return flat.reshape(self.n_arms, self.n_joints)
 
 
 def build_batch(
@@ -97,9 +105,8 @@ def build_batch(
         arm.option.timestep, arm.option.integrator = timestep_s, integrator  # no attach conflict
         if variant.payload_mass_kg is not None:
             arm.body("payload").mass = variant.payload_mass_kg
-        arm.tendon("spring").stiffness[0] = variant.spring_stiffness_n_per_m
-        anchor = arm.site("spring_anchor")
-        anchor.pos = [variant.spring_anchor_m[0], variant.spring_anchor_m[1], 0.0]
+        for edit in variant.edits:
+            edit.edit_arm(arm)
         for key in list(arm.keys):
             arm.delete(key)
         batch.attach(arm, prefix=f"arm{i}/", frame=batch.worldbody.add_frame())
@@ -112,6 +119,9 @@ def build_batch(
     return BatchModel(
         model=model,
         n_arms=n,
+        n_joints=len(JOINTS),
+        dofs=dof,
+        spring_tendon=np.array([model.tendon(f"arm{i}/spring").id for i in range(n)]),
         payload_body=np.array([model.body(f"arm{i}/payload").id for i in range(n)]),
         tip_site=np.array([model.site(f"arm{i}/tip").id for i in range(n)]),
         torque_sensor_adr=np.array(

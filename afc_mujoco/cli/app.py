@@ -15,17 +15,16 @@ from rich.console import Console
 from rich.table import Table
 
 from afc_mujoco import __version__
-from afc_mujoco.paper.bench import RunReport, bench_scenarios, run_scenarios, table_rows, write_results
-from afc_mujoco.controllers.base import AFCGains, PDGains
-from afc_mujoco.disturbances.base import ConstantTorque, Disturbance, HarmonicForce, Spring
-from afc_mujoco.recording.figures import ReportError, write_report
-from afc_mujoco.recording.recording import RECORDING_FILE, StreamedRecording, ViewerError, viewer_command
-from afc_mujoco.results import OutputError, prepare_output_dir
-from afc_mujoco.sim.scenario import INTEGRATORS, Scenario, ScenarioError, SimulationSettings
+from afc_mujoco.errors import AfcMujocoError
+from afc_mujoco.paper.bench import RunReport, field_scenarios, run_scenarios, table_rows, write_results
+from afc_mujoco.paper.table import DISTURBANCE_CASES
+from afc_mujoco.recording.figures import write_report
+from afc_mujoco.recording.recording import RECORDING_FILE, StreamedRecording, viewer_command
+from afc_mujoco.results import prepare_output_dir
+from afc_mujoco.sim.scenario import INTEGRATORS, Scenario, SimulationSettings
 from afc_mujoco.sim.simulation import simulate
-from afc_mujoco.sweep.executors import ClusterError
-from afc_mujoco.sweep.spec import SweepError
 from afc_mujoco.sweep.cli import sweep as sweep_command
+from afc_mujoco.sweep.parameters import SweepError
 
 app = typer.Typer(
     help="Active Force Control vs PD on the Mailah-Hewit-Meeran two-link arm, simulated in MuJoCo.",
@@ -52,26 +51,13 @@ def _main_options(
 
 Integrator = Enum("Integrator", {name: name for name in INTEGRATORS}, type=str)  # type: ignore[misc]
 
-
-class ControllerName(str, Enum):
-    afc = "afc"
-    pd = "pd"
-
-
-class DisturbanceName(str, Enum):
-    torque = "torque"
-    spring = "spring"
-    harmonic = "harmonic"
-
-
-_AFC, _PD, _SIM = AFCGains(), PDGains(), SimulationSettings()
-COption = Annotated[float, typer.Option("--c", help="AFC inertia-estimate factor: IN = c·diag(H) [-].")]
-KcOption = Annotated[float, typer.Option("--kc", help="AFC constant Kc [-] (1 = full AFC).")]
+_SIM = SimulationSettings()
 TimestepOption = Annotated[float, typer.Option("--timestep", help="Simulation and control step [s].")]
 IntegratorOption = Annotated[Integrator, typer.Option("--integrator", help="MuJoCo integrator.")]
 DurationOption = Annotated[float, typer.Option("--duration", help="Simulated time [s].")]
-FeedforwardOption = Annotated[bool, typer.Option(
-    "--feedforward/--no-feedforward", help="AFC: add the path's joint acceleration to θ̈ref.")]
+ParamOption = Annotated[list[str] | None, typer.Option(
+    "--param", "-p", help="NAME=VALUE, repeatable: a parameter of a controller or disturbance, e.g. afc.c=0.9, "
+    "pd.kd=5, torque.torque_nm=5;2 (names: afc-mujoco sweep --list-parameters).", show_default=False)]
 OutOption = Annotated[Path, typer.Option(
     "--out", help="Folder for results.json, timings.json and recording.rrd.")]
 RecordOption = Annotated[bool, typer.Option(
@@ -80,8 +66,8 @@ CheckOption = Annotated[bool, typer.Option(
     "--check", help="Exit 1 unless the paper's qualitative claims hold.")]
 
 
-def _settings(timestep: float, integrator: Integrator, duration: float) -> SimulationSettings:
-    return SimulationSettings(timestep_s=timestep, integrator=integrator.value, duration_s=duration)
+def _settings_params(timestep: float, integrator: Integrator, duration: float) -> list[str]:
+    return [f"timestep_s={timestep!r}", f"integrator={integrator.value}", f"duration_s={duration!r}"]
 
 
 def _simulate_and_write(scenarios: list[Scenario], out: Path, command: str, *, record: bool,
@@ -124,20 +110,23 @@ def _print_report(report: RunReport, *, claims: bool) -> bool:
 
 @app.command()
 def bench(
-    c: COption = _AFC.c,
-    kc: KcOption = _AFC.kc,
+    controllers: Annotated[str, typer.Option(
+        "--controllers", help="Controllers to compare, comma-separated: registered names (afc, pd, pid, ctc, "
+        "tdc, dob, ...) or module:Class / file.py:Class.")] = "afc,pd",
+    disturbances: Annotated[str, typer.Option(
+        "--disturbances", help="Disturbance cases, comma-separated: none, a kind (torque, spring, harmonic, "
+        "friction, payload, ...) or kinds joined by '+'.")] = ",".join(DISTURBANCE_CASES),
+    param: ParamOption = None,
     timestep: TimestepOption = _SIM.timestep_s,
     integrator: IntegratorOption = Integrator(_SIM.integrator),  # type: ignore[call-arg]
     duration: DurationOption = _SIM.duration_s,
-    feedforward: FeedforwardOption = _AFC.feedforward,
     out: OutOption = Path("results"),
     check: CheckOption = False,
     record: RecordOption = True,
 ) -> None:
-    """Run the paper's eight cases (AFC and PD under each disturbance) as one batch."""
-    settings = _settings(timestep, integrator, duration)
-    afc = AFCGains(c=c, kc=kc, feedforward=feedforward)
-    scenarios = bench_scenarios(afc, PDGains(), settings)
+    """Run every controller under every disturbance case as one batch (default: the paper's eight cases)."""
+    scenarios = field_scenarios(controllers, disturbances, [*(param or []), *_settings_params(
+        timestep, integrator, duration)])
     out = prepare_output_dir(out)
     report = _simulate_and_write(scenarios, out, "bench", record=record, claims=True)
     holds = _print_report(report, claims=True)
@@ -148,73 +137,32 @@ def bench(
 
 @app.command()
 def run(
-    ctx: typer.Context,
-    controller: Annotated[ControllerName, typer.Option("--controller", help="afc or pd.")] = ControllerName.afc,
-    disturbance: Annotated[list[DisturbanceName] | None, typer.Option(
-        "--disturbance", help="A disturbance to apply; repeat for several.")] = None,
-    kp: Annotated[float | None, typer.Option(
-        "--kp", help="Position gain: AFC [s^-2] (default 750), PD [N m/rad] (default 700).")] = None,
-    kd: Annotated[float | None, typer.Option(
-        "--kd", help="Velocity gain: AFC [s^-1] (default 500), PD [N m s/rad] (default 2.5).")] = None,
-    c: COption = _AFC.c,
-    kc: KcOption = _AFC.kc,
-    torque: Annotated[tuple[float, float], typer.Option(
-        "--torque-nm", help="Constant disturbance torque on (shoulder, elbow) [N m].")] = (10.0, 10.0),
-    amplitude: Annotated[float, typer.Option("--harmonic-amplitude", help="Harmonic force amplitude [N].")] = 15.0,
-    frequency: Annotated[float, typer.Option(
-        "--harmonic-frequency", help="Harmonic force frequency [rad/s].")] = 5.0,
-    stiffness: Annotated[float, typer.Option("--spring-stiffness", help="Spring stiffness [N/m].")] = 250.0,
-    anchor: Annotated[tuple[float, float], typer.Option(
-        "--spring-anchor", help="Spring's fixed point (x, y) [m].")] = (0.25, 0.1),
+    controller: Annotated[str, typer.Option(
+        "--controller", help="A registered controller (afc, pd, pid, ctc, tdc, dob, ...) or module:Class / "
+        "file.py:Class.")] = "afc",
+    disturbance: Annotated[list[str] | None, typer.Option(
+        "--disturbance", help="A disturbance kind to apply (or none); repeat for several.",
+        show_default=False)] = None,
+    param: ParamOption = None,
     timestep: TimestepOption = _SIM.timestep_s,
     integrator: IntegratorOption = Integrator(_SIM.integrator),  # type: ignore[call-arg]
     duration: DurationOption = _SIM.duration_s,
-    feedforward: FeedforwardOption = _AFC.feedforward,
     out: OutOption = Path("results"),
     record: RecordOption = True,
 ) -> None:
     """Run one scenario: a controller under any combination of disturbances."""
-    chosen = {d.value for d in disturbance or []}
-    _refuse_options_that_do_not_apply(ctx, controller.value, chosen)
-    settings = _settings(timestep, integrator, duration)
-    gains: AFCGains | PDGains
-    if controller is ControllerName.afc:
-        gains = AFCGains(kp=_AFC.kp if kp is None else kp, kd=_AFC.kd if kd is None else kd,
-                         c=c, kc=kc, feedforward=feedforward)
-    else:
-        gains = PDGains(kp=_PD.kp if kp is None else kp, kd=_PD.kd if kd is None else kd)
-    disturbances: list[Disturbance] = []
-    if "torque" in chosen:
-        disturbances.append(ConstantTorque(torque_nm=torque))
-    if "harmonic" in chosen:
-        disturbances.append(HarmonicForce(amplitude_n=amplitude, frequency_rad_s=frequency))
-    if "spring" in chosen:
-        disturbances.append(Spring(stiffness_n_per_m=stiffness, anchor_m=anchor))
-    scenario = Scenario(controller=gains, disturbances=tuple(disturbances), simulation=settings)
+    kinds = [d for d in disturbance or [] if d != "none"]
+    case = "+".join(kinds) or "none"
+    if len(disturbance or []) > len(kinds) and kinds:
+        raise SweepError("--disturbance none cannot be combined with other disturbances")
+    scenarios = field_scenarios(controller, case, [*(param or []), *_settings_params(timestep, integrator, duration)])
+    if len(scenarios) != 1:
+        raise SweepError(f"run takes one value per parameter, which gives {len(scenarios)} scenarios: use sweep")
+    (scenario,) = scenarios
     out = prepare_output_dir(out)
     report = _simulate_and_write([scenario], out, "run", record=record, claims=False)
     _print_report(report, claims=False)
     console.print(f"wrote {out / 'results.json'} ({report.wall_time_s:.2f} s wall)")
-
-
-# Options of `run` that only mean something for one controller or one disturbance kind.
-_OPTION_APPLIES_TO = {
-    "c": ("--c", "afc"), "kc": ("--kc", "afc"), "feedforward": ("--feedforward/--no-feedforward", "afc"),
-    "torque": ("--torque-nm", "torque"), "amplitude": ("--harmonic-amplitude", "harmonic"),
-    "frequency": ("--harmonic-frequency", "harmonic"), "stiffness": ("--spring-stiffness", "spring"),
-    "anchor": ("--spring-anchor", "spring"),
-}
-
-
-def _refuse_options_that_do_not_apply(ctx: typer.Context, controller: str, disturbances: set[str]) -> None:
-    """A value given for a controller or disturbance the run does not use is a mistake, not a no-op."""
-    for name, (flag, applies_to) in _OPTION_APPLIES_TO.items():
-        if ctx.get_parameter_source(name).name != "COMMANDLINE":
-            continue
-        if applies_to == "afc" and controller != "afc":
-            raise ScenarioError(f"{flag} applies to AFC only, not to --controller {controller}")
-        if applies_to not in ("afc", *disturbances):
-            raise ScenarioError(f"{flag} applies to the {applies_to} disturbance: add --disturbance {applies_to}")
 
 
 @app.command()
@@ -245,7 +193,7 @@ def main() -> None:
     """Console entry point: bad input is one line on stderr and exit code 2, never a traceback."""
     try:
         code = app(standalone_mode=False)
-    except (ScenarioError, OutputError, ReportError, ViewerError, SweepError, ClusterError) as error:
+    except AfcMujocoError as error:
         print(f"afc-mujoco: error: {error}", file=sys.stderr)
         sys.exit(2)
     except typer.Abort:

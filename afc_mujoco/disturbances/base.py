@@ -1,93 +1,117 @@
-"""Disturbances of the paper (section 4.2), applied through MuJoCo and hidden from the controller.
+"""The disturbance seam: a disturbance is its parameters plus how MuJoCo applies it, hidden from controllers.
 
-| kind      | what it is                                   | how MuJoCo applies it |
-| torque    | constant joint torque Td [N m] on each joint | `qfrc_applied`, set once |
-| harmonic  | end-point force A sin(ω t) [N] along a world direction | `xfrc_applied` of the payload body, whose centre of mass is the end point, held over each step |
-| spring    | linear spring of stiffness k [N/m], zero rest length, from a fixed anchor to the end point | the MJCF tendon `spring` (a passive force MuJoCo evaluates inside every integrator stage) |
+A disturbance kind is one module with a frozen `Disturbance` dataclass registered in
+`DISTURBANCES`. It may act at three places, each optional:
 
-Any combination may act at once. `joint_torque` gives the torque the set produces at the joints,
-Td = T + Jᵀ (F_harmonic + F_spring), for logging and tests; the controller never calls it.
+- `edit_arm(spec)`: on the arm's MjSpec before the batch is compiled (a tendon spring, joint
+  friction): MuJoCo then applies it inside every integrator stage;
+- an `Applier`: on the batch's MjData/MjModel, once at the start and/or before every step
+  (`qfrc_applied`, `xfrc_applied`, a mass that changes during the run);
+- `joint_torque(...)`: the torque it produces at the joints, Td, for recordings and tests.
+
+Controllers never see any of it: they see only the arm's sensors (see `controllers.base`).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import ClassVar
 
+import mujoco
 import numpy as np
 
 from afc_mujoco.arms.kinematics import TwoLinkKinematics
+from afc_mujoco.arms.model import BatchModel
+from afc_mujoco.parameters import Parameters
+from afc_mujoco.registry import Registry
 
 
-@dataclass(frozen=True, kw_only=True)
-class ConstantTorque:
-    """Constant torque [N m] on (shoulder, elbow)."""
+class Disturbance(Parameters):
+    """Base of every disturbance (a frozen dataclass of its parameters).
 
-    torque_nm: tuple[float, float] = (10.0, 10.0)
-    kind = "torque"
+    Class attributes: name (registry key and results name, e.g. "torque"), label (titles),
+    controller_sees (what a controller can and cannot observe of it, for the README and docs),
+    applier (the Applier class that acts on a running batch, or None).
+    """
+
+    name: ClassVar[str]
+    label: ClassVar[str]
+    controller_sees: ClassVar[str]
+    applier: ClassVar[type[Applier] | None] = None
+
+    def __init_subclass__(cls, **kwargs: object) -> None:
+        super().__init_subclass__(**kwargs)
+        if "name" in cls.__dict__:
+            cls.part = cls.name
+
+    def edit_arm(self, arm: mujoco.MjSpec) -> None:
+        """Change one arm's MjSpec before compiling (default: nothing)."""
+
+    def joint_torque(self, kinematics: TwoLinkKinematics, q: np.ndarray, qd: np.ndarray,
+                     time_s: np.ndarray) -> np.ndarray | None:
+        """Td (T, joints) [N m] at angles q, velocities qd (T, joints) and instants time_s (T,); None if
+        it cannot be told from the state alone."""
+        return None
 
 
-@dataclass(frozen=True, kw_only=True)
-class HarmonicForce:
-    """End-point force amplitude·sin(frequency·t) [N] along the unit world (x, y) direction."""
+class Applier:
+    """Acts on the arms of a running batch that have one kind of disturbance.
 
-    amplitude_n: float = 15.0
-    frequency_rad_s: float = 5.0
-    direction: tuple[float, float] = (1.0, 0.0)
-    kind = "harmonic"
+    per_arm[i] is arm i's disturbance of this kind, or None. `per_step` says whether before_step
+    must be called.
+    """
+
+    per_step: ClassVar[bool] = False
+
+    def __init__(self, per_arm: list[Disturbance | None], batch: BatchModel, data: mujoco.MjData) -> None:
+        self.per_arm = per_arm
+        self.batch = batch
+        self.data = data
+        self.has = np.array([d is not None for d in per_arm])  # (n,)
+
+    def start(self) -> None:
+        """Before the first step (default: nothing)."""
+
+    def before_step(self, k: int, t: float) -> None:
+        """Before step k, at time t [s] (only called when per_step)."""
+
+    def freeze(self, arms: np.ndarray) -> None:
+        """Stop acting on the arms (n,) bool: they diverged and are held at rest."""
 
 
-@dataclass(frozen=True, kw_only=True)
-class Spring:
-    """Zero-rest-length spring [N/m] from the world point anchor_m (x, y) [m] to the end point."""
-
-    stiffness_n_per_m: float = 250.0
-    anchor_m: tuple[float, float] = (0.25, 0.1)
-    kind = "spring"
-
-
-Disturbance = ConstantTorque | HarmonicForce | Spring
-DISTURBANCE_KINDS: dict[str, type[Disturbance]] = {
-    "torque": ConstantTorque,
-    "harmonic": HarmonicForce,
-    "spring": Spring,
-}
+DISTURBANCES: Registry[Disturbance] = Registry("disturbance", "afc_mujoco.disturbances", lambda: Disturbance)
 
 
 class DisturbanceSet:
-    """The disturbances of each arm of a batch, as per-arm arrays (n = number of arms)."""
+    """The appliers of every disturbance kind present in a batch (arms without a kind are untouched)."""
 
-    def __init__(self, per_arm: list[tuple[Disturbance, ...]]) -> None:
-        n = len(per_arm)
-        self.joint_torque_nm = np.zeros((n, 2))
-        self.force_amplitude = np.zeros((n, 2))  # amplitude times direction [N]
-        self.force_frequency = np.zeros(n)  # [rad/s]
-        self.spring_stiffness = np.zeros(n)  # [N/m]
-        self.spring_anchor = np.zeros((n, 2))  # [m]
-        for i, disturbances in enumerate(per_arm):
-            for dist in disturbances:
-                if isinstance(dist, ConstantTorque):
-                    self.joint_torque_nm[i] = dist.torque_nm
-                elif isinstance(dist, HarmonicForce):
-                    direction = np.asarray(dist.direction, dtype=float)
-                    self.force_amplitude[i] = dist.amplitude_n * direction / np.linalg.norm(direction)
-                    self.force_frequency[i] = dist.frequency_rad_s
-                else:
-                    self.spring_stiffness[i] = dist.stiffness_n_per_m
-                    self.spring_anchor[i] = dist.anchor_m
-        self.has_force = bool(np.any(self.force_amplitude != 0.0))
+    def __init__(self, per_arm: list[tuple[Disturbance, ...]], batch: BatchModel, data: mujoco.MjData) -> None:
+        self.appliers: list[Applier] = []
+        for kind in DISTURBANCES:
+            if kind.applier is None:
+                continue
+            of_kind: list[Disturbance | None] = [next((d for d in ds if isinstance(d, kind)), None) for ds in per_arm]
+            if any(d is not None for d in of_kind):
+                self.appliers.append(kind.applier(of_kind, batch, data))
+        self.per_step = [a for a in self.appliers if a.per_step]
 
-    def end_point_force(self, t: float) -> np.ndarray:
-        """Harmonic end-point force (n, 2) [N] at time t [s]."""
-        return self.force_amplitude * np.sin(self.force_frequency * t)[:, None]
+    def start(self) -> None:
+        """Before the first step."""
+        for applier in self.appliers:
+            applier.start()
 
-    def spring_force(self, end_point: np.ndarray) -> np.ndarray:
-        """Spring force (..., n, 2) [N] on the end point at position end_point (..., n, 2) [m]."""
-        return -self.spring_stiffness[:, None] * (end_point - self.spring_anchor)
+    def freeze(self, arms: np.ndarray) -> None:
+        """Stop every disturbance on the arms (n,) bool."""
+        for applier in self.appliers:
+            applier.freeze(arms)
 
-    def joint_torque(self, kinematics: TwoLinkKinematics, q: np.ndarray, t: np.ndarray) -> np.ndarray:
-        """Total disturbance torque (T, n, 2) [N m] at the joints at angles q (T, n, 2), times t (T,)."""
-        force = self.force_amplitude * np.sin(self.force_frequency * t[:, None])[..., None]
-        force = force + self.spring_force(kinematics.end_point(q))
-        jac_t = np.swapaxes(kinematics.jacobian(q), -1, -2)
-        return self.joint_torque_nm + (jac_t @ force[..., None])[..., 0]
 
+def joint_torque(disturbances: tuple[Disturbance, ...], kinematics: TwoLinkKinematics, q: np.ndarray,
+                 qd: np.ndarray, time_s: np.ndarray) -> np.ndarray | None:
+    """Td (T, joints) [N m] of a scenario's disturbances acting together; None if one of them cannot tell."""
+    total = np.zeros(q.shape)
+    for disturbance in disturbances:
+        torque = disturbance.joint_torque(kinematics, q, qd, time_s)
+        if torque is None:
+            return None
+        total = total + torque
+    return total

@@ -1,25 +1,43 @@
-"""The paper's experiment: {AFC, PD} x {none, torque, spring, harmonic}, run as one batch."""
+"""The bench: a field of controllers x disturbance cases, run as one batch.
+
+On its defaults it is the paper's experiment, {AFC, PD} x {none, torque, spring, harmonic}.
+"""
 
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from afc_mujoco.controllers.base import AFCGains, PDGains
+from afc_mujoco.controllers import AFCGains, PDGains
 from afc_mujoco.paper.table import DISTURBANCE_CASES, PAPER_DISTURBANCES, Claim, check_claims
 from afc_mujoco.results import case_record, versions, write_json
 from afc_mujoco.sim.scenario import Scenario, SimulationSettings
 from afc_mujoco.sim.simulation import ScenarioResult, simulate
+from afc_mujoco.sweep.parameters import scenarios_of
+from afc_mujoco.sweep.spec import build_spec
+
 
 def bench_scenarios(afc: AFCGains, pd: PDGains, simulation: SimulationSettings) -> list[Scenario]:
-    """The eight cases of Table 1 with the given controllers and settings."""
+    """The paper's eight cases of Table 1 with the given AFC and PD gains and settings."""
     return [
         Scenario(controller=gains, disturbances=PAPER_DISTURBANCES[case], simulation=simulation)
         for gains in (afc, pd)
         for case in DISTURBANCE_CASES
     ]
+
+
+def field_scenarios(controllers: str, disturbances: str, params: Sequence[str] = ()) -> list[Scenario]:
+    """Every controller (comma-separated names or references) under every disturbance case
+    (comma-separated; kinds joined by '+'), with parameters NAME=VALUE as a sweep takes them.
+
+    Controllers vary slowest, in the order given. Raises SweepError on a bad name or value, or on a
+    parameter that applies to none of the scenarios.
+    """
+    spec = build_spec(params=[f"controller={controllers}", f"disturbance={disturbances}", *params])
+    return scenarios_of(spec.points())
 
 
 @dataclass(frozen=True)

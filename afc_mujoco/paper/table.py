@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from afc_mujoco.controllers.base import AFCGains, PDGains
-from afc_mujoco.disturbances.base import ConstantTorque, Disturbance, HarmonicForce, Spring
 from afc_mujoco.arms.path import CirclePath
+from afc_mujoco.controllers import AFCGains, PDGains
+from afc_mujoco.disturbances import ConstantTorque, Disturbance, HarmonicForce, Spring
 from afc_mujoco.sim.scenario import Scenario
 
 TABLE_1_MEAN_ERROR_M: dict[tuple[str, str], float] = {

@@ -18,8 +18,10 @@ from typing import Any
 
 import numpy as np
 
+from afc_mujoco.controllers import CONTROLLERS
+from afc_mujoco.errors import AfcMujocoError
 from afc_mujoco.paper.bench import record_rows
-from afc_mujoco.recording.recording import CONTROLLER_COLORS, RECORDING_FILE, REFERENCE, RecordingContents, read_recording
+from afc_mujoco.recording.recording import RECORDING_FILE, REFERENCE, RecordingContents, read_recording
 from afc_mujoco.results import OutputError, prepare_output_dir, write_atomic
 
 RESULTS_FILE = "results.json"
@@ -27,7 +29,7 @@ TABLE_FILE = "table.md"
 DPI = 110
 
 
-class ReportError(ValueError):
+class ReportError(AfcMujocoError, ValueError):
     """A report cannot be made from the given folder (missing files, a missing extra, a mismatch)."""
 
 
@@ -123,14 +125,16 @@ def _case(record: dict[str, Any], recording: RecordingContents, path: Path) -> C
 # --- drawing ---------------------------------------------------------------------------------------
 
 def _color(controller: str) -> tuple[float, float, float]:
-    r, g, b = CONTROLLER_COLORS.get(controller, (0, 0, 0))
+    """The controller's own colour; black for a user's controller this process has not loaded."""
+    r, g, b = CONTROLLERS.get(controller).color if controller in CONTROLLERS.names() else (0, 0, 0)
     return (r / 255, g / 255, b / 255)
 
 
 def _label(case: Case) -> str:
     mean = case.record["mean_error_m"]
     verdict = f"mean {mean * 1e3:.3f} mm" if mean is not None else f"unstable at {case.record['diverged_at_s']} s"
-    return f"{case.controller.upper()} ({verdict})"
+    cls = CONTROLLERS.get(case.controller) if case.controller in CONTROLLERS.names() else None
+    return f"{cls.label if cls else case.controller} ({verdict})"
 
 
 def disturbance_title(record: dict[str, Any]) -> str:

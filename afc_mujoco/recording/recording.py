@@ -24,15 +24,17 @@ disturbance name with `+` written as `_`, e.g. `spring_torque`):
 | `joints/error_rad`            | Scalars (2)         | t_0 … t_n                | desired − actual angle [rad] |
 | `joints/current_a`            | Scalars (2)         | t_0 … t_{n-1}            | motor current [A], held over each step |
 | `joints/torque_nm`            | Scalars (2)         | t_0 … t_{n-1}            | joint torque measured during each step [N m] |
-| `disturbance/true_nm`         | Scalars (2)         | t_0 … t_{n-1}            | Td = T + Jᵀ F of the applied disturbances [N m] |
-| `disturbance/estimate_nm`     | Scalars (2)         | t_0 … t_{n-1}            | AFC only: −Td*, its estimate of Td [N m] (see below) |
-| `inertia/estimate_kgm2`       | Scalars (2)         | t_0 … t_{n-1}            | AFC only: IN = c·diag(H) at the measured angles [kg m^2] |
-| `inertia/diag_h_kgm2`         | Scalars (2)         | t_0 … t_{n-1}            | AFC only: diag(H) of the simulated arm [kg m^2] |
+| `disturbance/true_nm`         | Scalars (2)         | t_0 … t_{n-1}            | Td of the applied disturbances [N m] (each kind's `joint_torque`; absent when one kind cannot tell it from the state, e.g. a payload change) |
+| `disturbance/estimate_nm`     | Scalars (2)         | t_0 … t_{n-1}            | controllers that estimate it (AFC, TDC, DOB): −Td*, the estimate of Td [N m] (see below) |
+| `inertia/estimate_kgm2`       | Scalars (2)         | t_0 … t_{n-1}            | the same controllers: IN = c·diag(H) at the measured angles [kg m^2] |
+| `inertia/diag_h_kgm2`         | Scalars (2)         | t_0 … t_{n-1}            | the same controllers: diag(H) of the simulated arm [kg m^2] |
 
 AFC's Td* = Tq − IN·θ̈ is the torque it adds to cancel the disturbance: with this project's
 sign (a disturbance adds to the motor torque, H θ̈ + C = Tq + Td) it estimates −Td, so the
 recording logs −Td* to lay the estimate over the truth. Td* of step k is computed at t_k from
-the torque and acceleration measured over step k−1, so it lags Td by one step.
+the torque and acceleration measured over step k−1, so it lags Td by one step. Which
+controllers log it is what they declare (`Controller.signals_exposed`); colours and legends are
+the controllers' own (`Controller.color`, `Controller.label`).
 
 The timeline is `sim_time` (simulated time, a duration). A scenario that diverged is logged up
 to its last state before the divergence (`diverged_at_s` in its `info`), not frozen afterwards.
@@ -74,10 +76,12 @@ from typing import Any
 
 import numpy as np
 
-from afc_mujoco.disturbances.base import DisturbanceSet
-from afc_mujoco.controllers.dynamics import MujocoInertiaDiagonal
 from afc_mujoco.arms.kinematics import TwoLinkKinematics
 from afc_mujoco.arms.model import ArmVariant, build_batch, load_arm_model
+from afc_mujoco.controllers import CONTROLLERS
+from afc_mujoco.controllers.dynamics import DynamicsModel
+from afc_mujoco.disturbances.base import joint_torque
+from afc_mujoco.errors import AfcMujocoError
 from afc_mujoco.paper.table import DISTURBANCE_CASES
 from afc_mujoco.results import OutputError, case_record, create_temporary, versions
 from afc_mujoco.sim.scenario import Scenario
@@ -87,12 +91,10 @@ RECORDING_FILE = "recording.rrd"
 APPLICATION_ID = "afc_mujoco"
 TIMELINE = "sim_time"
 ARM_RATE_HZ = 50.0
-CONTROLLER_COLORS = {"afc": (31, 119, 180), "pd": (214, 39, 40)}  # blue, red: shoulder and paths
-ELBOW_COLORS = {"afc": (120, 175, 225), "pd": (240, 140, 130)}  # lighter tints: elbow
 TRUTH_COLORS = ((90, 90, 90), (175, 175, 175))  # shoulder, elbow of what only the simulation knows
 DESIRED_COLOR = (110, 110, 110)
-# Every scalar entity of a case: path under the case -> (legend names, controller-only). "{C}" is the
-# controller (AFC, PD), so that legends stay clear where views overlay AFC and PD.
+# Every scalar entity of a case: path under the case -> (legend names, the controller signal it needs).
+# "{C}" is the controller's label, so that legends stay clear where views overlay controllers.
 SCALAR_ENTITIES: dict[str, tuple[tuple[str, ...], str | None]] = {
     "track_error_mm": (("{C} track error",), None),
     "joints/angle_rad": (("{C} shoulder", "{C} elbow"), None),
@@ -100,9 +102,9 @@ SCALAR_ENTITIES: dict[str, tuple[tuple[str, ...], str | None]] = {
     "joints/current_a": (("{C} shoulder", "{C} elbow"), None),
     "joints/torque_nm": (("{C} shoulder", "{C} elbow"), None),
     "disturbance/true_nm": (("Td shoulder (true)", "Td elbow (true)"), None),
-    "disturbance/estimate_nm": (("−Td* shoulder (AFC)", "−Td* elbow (AFC)"), "afc"),
-    "inertia/estimate_kgm2": (("IN shoulder", "IN elbow"), "afc"),
-    "inertia/diag_h_kgm2": (("H11 (true)", "H22 (true)"), "afc"),
+    "disturbance/estimate_nm": (("−Td* shoulder ({C})", "−Td* elbow ({C})"), "disturbance_estimate_nm"),
+    "inertia/estimate_kgm2": (("IN shoulder ({C})", "IN elbow ({C})"), "inertia_estimate_kgm2"),
+    "inertia/diag_h_kgm2": (("H11 (true)", "H22 (true)"), "inertia_estimate_kgm2"),
 }
 TRUTHS = {"disturbance/true_nm", "inertia/diag_h_kgm2", "reference"}  # drawn wide, in grey
 STATIC_ENTITIES = ("info", "plane", "plane/actual")
@@ -115,30 +117,54 @@ def case_path(scenario: Scenario) -> str:
     return f"/{scenario.controller_name}/{scenario.disturbance_name.replace('+', '_')}"
 
 
+def controller_color(name: str) -> tuple[int, int, int]:
+    """The RGB colour (0-255) of a controller's paths and shoulder series."""
+    return CONTROLLERS.get(name).color
+
+
+def elbow_color(name: str) -> tuple[int, int, int]:
+    """A lighter tint of the controller's colour, for its elbow series."""
+    return tuple(int(round(c + 0.45 * (255 - c))) for c in controller_color(name))  # type: ignore[return-value]
+
+
+def controller_label(name: str) -> str:
+    """The controller's name in legends, e.g. 'AFC'."""
+    return CONTROLLERS.get(name).label
+
+
 def documented_paths(scenario: Scenario) -> list[str]:
     """Every entity path a recording holds for this scenario (the table in the module docstring)."""
     root = case_path(scenario)
+    signals = scenario.controller_class.signals_exposed
     paths = [f"{root}/{p}" for p in (*STATIC_ENTITIES, "plane/arm")]
-    paths += [f"{root}/{p}" for p, (_, only) in SCALAR_ENTITIES.items()
-              if only is None or only == scenario.controller_name]
+    paths += [f"{root}/{p}" for p, (_, needs) in SCALAR_ENTITIES.items()
+              if (needs is None or needs in signals)
+              and not (p == "disturbance/true_nm" and not has_true_disturbance(scenario))]
     return paths
+
+
+def has_true_disturbance(scenario: Scenario) -> bool:
+    """Whether every disturbance of the scenario can tell its joint torque from the state."""
+    q = np.zeros((1, 2))
+    return joint_torque(scenario.disturbances, _kinematics(), q, q, np.zeros(1)) is not None
+
+
+@lru_cache(maxsize=1)
+def _kinematics() -> TwoLinkKinematics:
+    return TwoLinkKinematics.from_model(load_arm_model())
 
 
 # --- derived series: only a simulation knows them -------------------------------------------------
 
-def true_disturbance(scenario: Scenario, q: np.ndarray, time_s: np.ndarray,
-                     kinematics: TwoLinkKinematics) -> np.ndarray:
-    """Td (k, 2) [N m] at the joints: constant torque + Jᵀ (harmonic + spring force), at instants
-    time_s (k,) [s] and angles q (k, 2).
+def true_disturbance(scenario: Scenario, q: np.ndarray, qd: np.ndarray, time_s: np.ndarray,
+                     kinematics: TwoLinkKinematics) -> np.ndarray | None:
+    """Td (k, 2) [N m] at the joints of the scenario's disturbances acting together, at instants
+    time_s (k,) [s], angles q and velocities qd (k, 2); None where a kind cannot tell it.
 
-    The recording evaluates it at t_0 … t_{n-1} and the angles at those instants, as the
-    simulation holds the harmonic force over each step.
+    The recording evaluates it at t_0 … t_{n-1} and the states at those instants, as the
+    simulation holds the inputs over each step.
     """
-    disturbances = DisturbanceSet([scenario.disturbances])
-    if not disturbances.has_force and not disturbances.spring_stiffness.any():
-        # joint_torque's value, without Jᵀ·0
-        return np.broadcast_to(disturbances.joint_torque_nm[0], (len(time_s), 2))
-    return disturbances.joint_torque(kinematics, np.ascontiguousarray(q[:, None, :]), time_s)[:, 0]
+    return joint_torque(scenario.disturbances, kinematics, q, qd, time_s)
 
 
 def plant_inertia_diagonal(scenario: Scenario, q: np.ndarray) -> np.ndarray:
@@ -166,11 +192,10 @@ class _InertiaDiagonalOfElbow:
         model = load_arm_model()
         batch = build_batch([ArmVariant(payload_mass_kg=payload_mass_kg)],
                             timestep_s=model.opt.timestep, integrator=model.opt.integrator)
-        inertia = MujocoInertiaDiagonal(batch)
-        arm = np.arange(1)
+        dynamics = DynamicsModel(batch, slice(None))
 
         def diagonal(q1: float, q2: float) -> np.ndarray:
-            return inertia(np.array([[q1, q2]]), arm)[0].copy()
+            return dynamics.inertia_diagonal(np.array([[q1, q2]]))[0].copy()
 
         h0, h90, h180 = diagonal(0.0, 0.0), diagonal(0.0, math.pi / 2), diagonal(0.0, math.pi)
         a = 0.5 * (h0[0] + h180[0])
@@ -242,15 +267,16 @@ class _CaseRows:
     """One case's rows of a `_Rows`: states (S,) and inputs (I,), none after a divergence."""
 
     q: np.ndarray  # (S, 2) [rad]
+    qd: np.ndarray  # (S, 2) [rad/s]
     error_m: np.ndarray  # (S,) [m]
     current_a: np.ndarray  # (I, 2) [A]
     torque_measured_nm: np.ndarray  # (I, 2) [N m]
-    disturbance_estimate_nm: np.ndarray | None  # (I, 2) AFC's Td*; None for PD
-    inertia_estimate: np.ndarray | None  # (I, 2) [kg m^2]; None for PD
+    disturbance_estimate_nm: np.ndarray | None  # (I, 2) the controller's Td*; None if it exposes none
+    inertia_estimate: np.ndarray | None  # (I, 2) [kg m^2]; None if it exposes none
 
     @staticmethod
-    def cut(scenario: Scenario, diverged_at_s: float | None, start: int, q: np.ndarray, error_m: np.ndarray,
-            current_a: np.ndarray, torque_nm: np.ndarray, estimate_nm: np.ndarray | None,
+    def cut(scenario: Scenario, diverged_at_s: float | None, start: int, q: np.ndarray, qd: np.ndarray,
+            error_m: np.ndarray, current_a: np.ndarray, torque_nm: np.ndarray, estimate_nm: np.ndarray | None,
             inertia: np.ndarray | None) -> _CaseRows:
         """The rows from step `start` on that the case simulated: up to its last state before a divergence.
 
@@ -259,11 +285,12 @@ class _CaseRows:
         """
         keep = math.inf if diverged_at_s is None else max(1, round(diverged_at_s / scenario.simulation.timestep_s))
         states, inputs = int(min(len(q), max(0, keep - start))), int(min(len(current_a), max(0, keep - 1 - start)))
-        afc = scenario.controller_name == "afc" and estimate_nm is not None and inertia is not None
-        return _CaseRows(q=q[:states], error_m=error_m[:states], current_a=current_a[:inputs],
-                         torque_measured_nm=torque_nm[:inputs],
-                         disturbance_estimate_nm=estimate_nm[:inputs] if afc else None,  # type: ignore[index]
-                         inertia_estimate=inertia[:inputs] if afc else None)  # type: ignore[index]
+        signals = scenario.controller_class.signals_exposed
+        estimate = estimate_nm[:inputs] if estimate_nm is not None and "disturbance_estimate_nm" in signals else None
+        inertia_rows = inertia[:inputs] if inertia is not None and "inertia_estimate_kgm2" in signals else None
+        return _CaseRows(q=q[:states], qd=qd[:states], error_m=error_m[:states], current_a=current_a[:inputs],
+                         torque_measured_nm=torque_nm[:inputs], disturbance_estimate_nm=estimate,
+                         inertia_estimate=inertia_rows)
 
 
 @dataclass(frozen=True)
@@ -285,7 +312,7 @@ class _Rows:
         traces = [r.traces for r in results]
         first = traces[0]
         assert first is not None
-        cases = [_CaseRows.cut(r.scenario, r.diverged_at_s, 0, t.q, t.error_m, t.current_a, t.torque_measured_nm,
+        cases = [_CaseRows.cut(r.scenario, r.diverged_at_s, 0, t.q, t.qd, t.error_m, t.current_a, t.torque_measured_nm,
                                t.disturbance_estimate_nm, t.inertia_estimate)
                  for r, t in zip(results, traces, strict=True) if t is not None]
         return _Rows(start=0, time_s=first.time_s, q_desired=first.q_desired,
@@ -303,7 +330,8 @@ class _Rows:
         start = blocks[0]["start"]
         for arm, index in enumerate(last["scenarios"]):  # the divergences as far as the run got
             cases[index] = _CaseRows.cut(
-                scenarios[index], last["diverged_at_s"][arm], start, block["q"][:, arm], block["error_m"][:, arm],
+                scenarios[index], last["diverged_at_s"][arm], start, block["q"][:, arm], block["qd"][:, arm],
+                block["error_m"][:, arm],
                 block["current_a"][:, arm], block["torque_measured_nm"][:, arm],
                 block["disturbance_estimate_nm"][:, arm], block["inertia_estimate"][:, arm])
         if any(c is None for c in cases):
@@ -312,8 +340,8 @@ class _Rows:
                      end_point_desired=block["end_point_desired"], cases=cases)  # type: ignore[arg-type]
 
 
-# The TraceBlock fields a recording uses (not qd), in what StreamedRecording sends.
-_BLOCK_ARRAYS = ("time_s", "q", "q_desired", "end_point_desired", "error_m", "current_a", "torque_measured_nm",
+# The TraceBlock fields a recording uses, in what StreamedRecording sends.
+_BLOCK_ARRAYS = ("time_s", "q", "qd", "q_desired", "end_point_desired", "error_m", "current_a", "torque_measured_nm",
                  "disturbance_estimate_nm", "inertia_estimate")
 
 
@@ -340,15 +368,15 @@ class _Log:
 
         rec = self.rec
         rec.send_recording_name(f"afc-mujoco {command}")
-        rec.send_property("run", rr.AnyValues(command=command, **versions))
+        rec.send_property("run", rr.AnyValues(command=command, **versions))  # type: ignore[arg-type]
         flip = rr.Transform3D(scale=[1.0, -1.0, 1.0])
         rec.log(f"{REFERENCE}/plane", flip, static=True, strict=True)
         for scenario in self.scenarios:
-            root, color = case_path(scenario), CONTROLLER_COLORS[scenario.controller_name]
+            root, color = case_path(scenario), controller_color(scenario.controller_name)
             rec.log(f"{root}/plane", flip, static=True, strict=True)
             arm = rr.LineStrips2D.from_fields(colors=[color], radii=rr.Radius.ui_points(2.0))
             rec.log(f"{root}/plane/arm", arm, static=True, strict=True)
-            if scenario.controller_name == "afc":
+            if "inertia_estimate_kgm2" in scenario.controller_class.signals_exposed:
                 _InertiaDiagonalOfElbow.of(scenario.payload_mass_kg)  # fitted now, not with the last rows
 
     def layout(self) -> None:
@@ -377,8 +405,8 @@ class _Log:
             root, controller = case_path(scenario), scenario.controller_name
             rec.log(f"{root}/info", rr.TextDocument(_info_markdown(record), media_type="text/markdown"),
                     rr.AnyValues(**_info_values(record)), static=True, strict=True)
-            actual = rr.LineStrips2D([np.concatenate(end_points)], colors=[CONTROLLER_COLORS[controller]],
-                                     radii=rr.Radius.ui_points(0.75), labels=[controller.upper()])
+            actual = rr.LineStrips2D([np.concatenate(end_points)], colors=[controller_color(controller)],
+                                     radii=rr.Radius.ui_points(0.75), labels=[controller_label(controller)])
             rec.log(f"{root}/plane/actual", actual, static=True, strict=True)
 
     def series(self, entity: str, name: str, controller: str, index: Any, values: np.ndarray) -> None:
@@ -399,12 +427,13 @@ class _Log:
         if (name, controller) not in self.styles:
             names, _ = SCALAR_ENTITIES.get(name, (("shoulder desired", "elbow desired"), None))
             if name == "track_error_mm":
-                colors, widths = [CONTROLLER_COLORS[controller]], [1.5]
+                colors, widths = [controller_color(controller)], [1.5]
             elif name in TRUTHS:
                 colors, widths = list(TRUTH_COLORS), [3.5, 3.5]
             else:
-                colors, widths = [CONTROLLER_COLORS[controller], ELBOW_COLORS[controller]], [1.2, 1.2]
-            legend = [n.replace("{C}", controller.upper()) for n in names]
+                colors, widths = [controller_color(controller), elbow_color(controller)], [1.2, 1.2]
+            label = controller_label(controller) if controller else ""
+            legend = [n.replace("{C}", label) for n in names]
             self.styles[name, controller] = rr.SeriesLines(names=legend, colors=colors, widths=widths)
         return self.styles[name, controller]
 
@@ -452,8 +481,10 @@ def _log_case(log: _Log, scenario: Scenario, case: _CaseRows, rows: _Rows, colum
         "joints/error_rad": (state, rows.q_desired[:states] - case.q),
         "joints/current_a": (steps, case.current_a),
         "joints/torque_nm": (steps, case.torque_measured_nm),
-        "disturbance/true_nm": (steps, true_disturbance(scenario, q_inputs, rows.time_s[:inputs], kinematics)),
     }
+    truth = true_disturbance(scenario, q_inputs, case.qd[:inputs], rows.time_s[:inputs], kinematics)
+    if truth is not None:
+        series["disturbance/true_nm"] = (steps, truth)
     if case.disturbance_estimate_nm is not None and case.inertia_estimate is not None:
         series["disturbance/estimate_nm"] = (steps, -case.disturbance_estimate_nm)
         series["inertia/estimate_kgm2"] = (steps, case.inertia_estimate)
@@ -812,14 +843,15 @@ def blueprint(scenarios: Sequence[Scenario]) -> Any:
         errors.append(rrb.TimeSeriesView(name=f"track error [mm]: {d}", origin="/",
                                          contents=[f"{r}/track_error_mm" for r in roots]))
     tabs: list[Any] = [rrb.Grid(*paths, *errors, grid_columns=len(columns), name="Paper: path and track error")]
-    afc = [(d, [case_path(s) for s in by_column[d] if s.controller_name == "afc"]) for d in columns]
-    afc = [(d, roots) for d, roots in afc if roots]
+    estimating = [(d, [case_path(s) for s in by_column[d]
+                       if "disturbance_estimate_nm" in s.controller_class.signals_exposed]) for d in columns]
+    afc = [(d, roots) for d, roots in estimating if roots]
     if afc:
         estimates = [rrb.TimeSeriesView(name=f"−Td* vs Td [N m]: {d}", origin="/",
                                         contents=[f"{r}/disturbance/**" for r in roots]) for d, roots in afc]
         inertias = [rrb.TimeSeriesView(name=f"IN vs diag(H) [kg m²]: {d}", origin="/",
                                        contents=[f"{r}/inertia/**" for r in roots]) for d, roots in afc]
-        tabs.append(rrb.Grid(*estimates, *inertias, grid_columns=len(afc), name="AFC: estimate vs truth"))
+        tabs.append(rrb.Grid(*estimates, *inertias, grid_columns=len(afc), name="Estimates vs truth"))
     signals = (("joints/angle_rad", "joint angles [rad]"), ("joints/error_rad", "joint errors [rad]"),
                ("joints/current_a", "motor currents [A]"), ("joints/torque_nm", "joint torques [N m]"))
     for d in columns:
@@ -919,7 +951,7 @@ def read_recording(path: Path) -> RecordingContents:
 
 # --- opening ---------------------------------------------------------------------------------------
 
-class ViewerError(RuntimeError):
+class ViewerError(AfcMujocoError, RuntimeError):
     """The viewer cannot or must not be opened (no display, CI, no rerun command, not a recording)."""
 
 

@@ -18,11 +18,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from afc_mujoco.controllers.base import AFCGains
-from afc_mujoco.controllers.dynamics import MujocoInertiaDiagonal
 from afc_mujoco.arms.kinematics import TwoLinkKinematics
 from afc_mujoco.arms.model import ArmVariant, build_batch
 from afc_mujoco.arms.path import CirclePath, joint_reference
+from afc_mujoco.controllers import AFCGains
+from afc_mujoco.controllers.dynamics import DynamicsModel
 from afc_mujoco.sim.scenario import INTEGRATORS
 
 
@@ -39,8 +39,8 @@ def path_inertia(path: CirclePath, *, payload_mass_kg: float | None = None, samp
     kinematics = TwoLinkKinematics.from_model(batch.model, "arm0/")
     period = 2 * np.pi / path.angular_rate_rad_s
     ref = joint_reference(path, kinematics, np.linspace(0.0, period, samples, endpoint=False))
-    inertia = MujocoInertiaDiagonal(batch)
-    return np.stack([inertia.matrix(q[None])[0] for q in ref.q])
+    dynamics = DynamicsModel(batch, slice(None))
+    return np.stack([dynamics.mass_matrix(q[None])[0].copy() for q in ref.q])
 
 
 def c_bound_along_path(path: CirclePath, *, payload_mass_kg: float | None = None,

@@ -10,6 +10,7 @@ the others go on exactly as if it were not there.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 from itertools import groupby
@@ -17,10 +18,12 @@ from itertools import groupby
 import mujoco
 import numpy as np
 
-from afc_mujoco.controllers.base import AFCController, AFCGains, Measurement, PDController, ReferenceSample
-from afc_mujoco.disturbances.base import DisturbanceSet, Spring
-from afc_mujoco.controllers.dynamics import MujocoInertiaDiagonal
 from afc_mujoco.arms.kinematics import TwoLinkKinematics
+from afc_mujoco.arms.model import ArmVariant, BatchModel, build_batch
+from afc_mujoco.arms.path import JointReference, joint_reference
+from afc_mujoco.controllers import Controller, ControllerContext, Measurement, ReferenceSample
+from afc_mujoco.controllers.dynamics import DynamicsModel
+from afc_mujoco.disturbances import DisturbanceSet
 from afc_mujoco.sim.metrics import (
     MAX_CURRENT_A,
     MAX_JOINT_SPEED_RAD_S,
@@ -30,8 +33,6 @@ from afc_mujoco.sim.metrics import (
     diverged_current,
     diverged_state,
 )
-from afc_mujoco.arms.model import ArmVariant, BatchModel, build_batch
-from afc_mujoco.arms.path import JointReference, joint_reference
 from afc_mujoco.sim.scenario import INTEGRATORS, Scenario
 
 ProgressCallback = Callable[[int], None]
@@ -53,8 +54,8 @@ class Traces:
     error_m: np.ndarray  # (T+1,) [m]; sample 0 is the start, metrics use 1 … T
     current_a: np.ndarray  # (T, 2) [A]
     torque_measured_nm: np.ndarray  # (T, 2) [N m] the torque sensor read during each step
-    disturbance_estimate_nm: np.ndarray | None  # (T, 2) AFC's Td*; None for PD
-    inertia_estimate: np.ndarray | None  # (T, 2) AFC's IN [kg m^2]; None for PD
+    disturbance_estimate_nm: np.ndarray | None  # (T, 2) the controller's Td*; None if it exposes none
+    inertia_estimate: np.ndarray | None  # (T, 2) the controller's IN [kg m^2]; None if it exposes none
 
 
 @dataclass(frozen=True)
@@ -81,8 +82,8 @@ class TraceBlock:
     error_m: np.ndarray  # (S, n) [m]
     current_a: np.ndarray  # (I, n, 2) [A]
     torque_measured_nm: np.ndarray  # (I, n, 2) [N m]
-    disturbance_estimate_nm: np.ndarray  # (I, n, 2) AFC's Td*; NaN for PD arms
-    inertia_estimate: np.ndarray  # (I, n, 2) AFC's IN [kg m^2]; NaN for PD arms
+    disturbance_estimate_nm: np.ndarray  # (I, n, 2) the controllers' Td*; NaN where one exposes none
+    inertia_estimate: np.ndarray  # (I, n, 2) the controllers' IN [kg m^2]; NaN where one exposes none
 
 
 BlockCallback = Callable[[TraceBlock], None]
@@ -152,34 +153,42 @@ class BatchRun:
         self.reference: JointReference = joint_reference(
             path, self.kinematics, np.arange(n_steps + 1) * settings.timestep_s
         )
-        self.disturbances = DisturbanceSet([s.disturbances for s in self.scenarios])
+        self._nominal: BatchModel | None = None
         self.controllers = self._controllers()
 
-    def _controllers(self) -> list[tuple[slice, AFCController | PDController]]:
-        kt = self.batch.motor_gear
-        groups: list[tuple[slice, AFCController | PDController]] = []
+    def _controllers(self) -> list[tuple[slice, Controller]]:
+        """One controller object per group of contiguous arms (same controller, same group key)."""
+        groups: list[tuple[slice, Controller]] = []
         start = 0
-        for (name, inertia_model), members in groupby(self.scenarios, key=lambda s: s.controller_group):
-            gains = [s.controller for s in members]
-            arms = slice(start, start + len(gains))
-            if name == "afc":
-                inertia = MujocoInertiaDiagonal(self._inertia_batch(inertia_model))
-                afc_gains = [g for g in gains if isinstance(g, AFCGains)]
-                groups.append((arms, AFCController(afc_gains, kt[arms], inertia)))
-            else:
-                groups.append((arms, PDController(gains, kt[arms])))  # type: ignore[arg-type]
-            start += len(gains)
+        for _, members in groupby(self.scenarios, key=lambda s: s.controller_group):
+            scenarios = list(members)
+            arms = slice(start, start + len(scenarios))
+            context = ControllerContext(
+                n_arms=len(scenarios), n_joints=self.batch.n_joints, timestep_s=self.settings.timestep_s,
+                kt=self.batch.motor_gear[arms], reference=self.reference,
+                dynamics=functools.partial(self._dynamics_model, arms))
+            controller = scenarios[0].controller_class([s.controller for s in scenarios], context)
+            groups.append((arms, controller))
+            start += len(scenarios)
         return groups
 
-    def _inertia_batch(self, inertia_model: str) -> BatchModel:
-        """The arms whose H the controller believes in: the plant, or the MJCF's nominal arm."""
-        if inertia_model == "plant":
+    def _dynamics_model(self, arms: slice, source: str) -> DynamicsModel:
+        """The dynamics of the arms `arms` from source "plant" or "nominal", on an MjData of their own."""
+        return DynamicsModel(self._dynamics_batch(source), arms)
+
+    def _dynamics_batch(self, source: str) -> BatchModel:
+        """The arms whose dynamics a controller computes: the plant, or the MJCF's nominal arm."""
+        if source == "plant":
             return self.batch
-        return build_batch(
-            [ArmVariant() for _ in self.scenarios],
-            timestep_s=self.settings.timestep_s,
-            integrator=INTEGRATORS[self.settings.integrator],
-        )
+        if source != "nominal":
+            raise ValueError(f"unknown model source '{source}'")
+        if self._nominal is None:
+            self._nominal = build_batch(
+                [ArmVariant() for _ in self.scenarios],
+                timestep_s=self.settings.timestep_s,
+                integrator=INTEGRATORS[self.settings.integrator],
+            )
+        return self._nominal
 
     def run(self, progress: ProgressCallback | None = None, *, on_block: BlockCallback | None = None,
             block_steps: int = BLOCK_STEPS) -> list[ScenarioResult]:
@@ -198,17 +207,21 @@ class BatchRun:
         n, h, n_steps = batch.n_arms, self.settings.timestep_s, self.settings.n_steps
         data = mujoco.MjData(model)
         q, qd = batch.reshape(data.qpos), batch.reshape(data.qvel)
-        ctrl, qfrc = batch.reshape(data.ctrl), batch.reshape(data.qfrc_applied)
-        if not np.array_equal(batch.torque_sensor_adr.ravel(), np.arange(2 * n)):
+        ctrl = batch.reshape(data.ctrl)
+        if not np.array_equal(batch.torque_sensor_adr.ravel(), np.arange(batch.n_joints * n)):
             raise RuntimeError("torque sensors are not stored in arm order")
         sensor_torque = batch.reshape(data.sensordata)
         q[:] = ref.q[0]
         qd[:] = ref.qd[0]
-        qfrc[:] = self.disturbances.joint_torque_nm  # constant: MuJoCo keeps it between steps
+        disturbances = DisturbanceSet([s.disturbances for s in self.scenarios], batch, data)
+        disturbances.start()
         mujoco.mj_forward(model, data)
 
-        qdd_measured = np.zeros((n, 2))
-        torque_measured = np.zeros((n, 2))
+        qdd_measured = np.zeros((n, batch.n_joints))
+        torque_measured = np.zeros((n, batch.n_joints))
+        # The measurement of each controller: views of the buffers the loop refills in place.
+        measured = [(arms, controller, Measurement(q[arms], qd[arms], qdd_measured[arms], torque_measured[arms]))
+                    for arms, controller in self.controllers]
         last_qd = qd.copy()
         last_q = q.copy()
         frozen = np.zeros(n, dtype=bool)
@@ -219,7 +232,7 @@ class BatchRun:
         handed, next_block = 0, block_steps if on_block is not None else -1
         if recorder:
             recorder.state(0, q, qd, np.zeros(n))
-        force = _EndPointForce(self.disturbances, data, batch.payload_body)
+        per_step = disturbances.per_step
         tracking = _TrackError(self.kinematics, n)
         errors = _ErrorBlocks(n)
         ref_end_point = ref.end_point[:, :, None]  # (T+1, 2, 1): broadcasts over the arms
@@ -227,23 +240,19 @@ class BatchRun:
 
         for k in range(n_steps):
             sample = ReferenceSample(ref.q[k], ref.qd[k], ref.qdd[k])
-            for arms, controller in self.controllers:
-                measured = Measurement(q[arms], qd[arms], qdd_measured[arms], torque_measured[arms])
-                if recorder and isinstance(controller, AFCController):
-                    terms = controller.terms(measured, sample, arms)
-                    recorder.afc(k, arms, terms)
-                    ctrl[arms] = terms.current
-                else:
-                    ctrl[arms] = controller.currents(measured, sample, arms)
+            for arms, controller, measurement in measured:
+                ctrl[arms] = controller.currents(measurement, sample)
+                if recorder:
+                    recorder.signals(k, arms, controller)
             if any_frozen:
                 ctrl[frozen] = 0.0
             if not (_max(ctrl, None) <= MAX_CURRENT_A and _min(ctrl, None) >= -MAX_CURRENT_A):  # NaN fails
                 bad = diverged_current(ctrl) & ~frozen
                 if bad.any():
-                    self._freeze(bad, k, data, q, qd, ctrl, last_q, frozen, diverged_step)
+                    self._freeze(bad, k, disturbances, q, qd, ctrl, last_q, frozen, diverged_step)
                     any_frozen = True
-            if force.active:
-                force.apply(k * h)
+            for applier in per_step:
+                applier.before_step(k, k * h)
             np.copyto(last_q, q)
             mujoco.mj_step(model, data)
 
@@ -258,7 +267,7 @@ class BatchRun:
                     and _max(error, None) <= MAX_TRACK_ERROR_M):  # NaN fails; q not finite makes error NaN
                 bad = diverged_state(qd, q, error) & ~frozen
                 if bad.any():
-                    self._freeze(bad, k + 1, data, q, qd, ctrl, last_q, frozen, diverged_step)
+                    self._freeze(bad, k + 1, disturbances, q, qd, ctrl, last_q, frozen, diverged_step)
                     any_frozen = True
                     error[frozen] = 0.0
                     if recorder is None and frozen.all():
@@ -293,7 +302,8 @@ class BatchRun:
             disturbance_estimate_nm=recorder.estimate[i], inertia_estimate=recorder.inertia[i],
         )
 
-    def _freeze(self, arms: np.ndarray, step: int, data: mujoco.MjData, q: np.ndarray, qd: np.ndarray,
+    @staticmethod
+    def _freeze(arms: np.ndarray, step: int, disturbances: DisturbanceSet, q: np.ndarray, qd: np.ndarray,
                 current: np.ndarray, last_q: np.ndarray, frozen: np.ndarray, diverged_step: np.ndarray) -> None:
         """Stop the given arms for good: at rest at their last good pose, no current, no disturbance."""
         frozen |= arms
@@ -301,10 +311,7 @@ class BatchRun:
         q[arms] = np.where(np.isfinite(last_q[arms]), last_q[arms], 0.0)
         qd[arms] = 0.0
         current[arms] = 0.0
-        self.disturbances.force_amplitude[arms] = 0.0
-        self.batch.reshape(data.qfrc_applied)[arms] = 0.0
-        data.xfrc_applied[self.batch.payload_body[arms]] = 0.0
-        self.batch.model.tendon_stiffness[np.flatnonzero(arms)] = 0.0
+        disturbances.freeze(arms)
 
     def _results(self, errors: ErrorAccumulator, diverged_step: np.ndarray,
                  recorder: _TraceRecorder | None) -> list[ScenarioResult]:
@@ -324,35 +331,6 @@ class BatchRun:
         for position, original in enumerate(self.order):
             results[original] = sorted_results[position]
         return [r for r in results if r is not None]
-
-
-class _EndPointForce:
-    """The harmonic end-point force, written each step straight into `xfrc_applied` of the payloads.
-
-    Same operations as `DisturbanceSet.end_point_force`, into a view of MuJoCo's array when the
-    payload bodies are evenly spaced (they are: one arm's bodies follow the other's).
-    """
-
-    def __init__(self, disturbances: DisturbanceSet, data: mujoco.MjData, payload_body: np.ndarray) -> None:
-        self.disturbances = disturbances
-        self.active = disturbances.has_force
-        self.data = data
-        self.payload_body = payload_body
-        self.phase = np.empty(len(payload_body))
-        first, n = int(payload_body[0]), len(payload_body)
-        stride = int(payload_body[1] - first) if n > 1 else 1
-        evenly = stride > 0 and np.array_equal(payload_body, first + stride * np.arange(n))
-        self.target = data.xfrc_applied[first::stride][:n, :2] if evenly else None  # (n, 2) view
-
-    def apply(self, t: float) -> None:
-        """Set the force of time t [s] (amplitudes of frozen arms are zero)."""
-        d = self.disturbances
-        np.multiply(d.force_frequency, t, out=self.phase)
-        np.sin(self.phase, out=self.phase)
-        if self.target is not None:
-            np.multiply(d.force_amplitude, self.phase[:, None], out=self.target)
-        else:
-            self.data.xfrc_applied[self.payload_body, :2] = d.force_amplitude * self.phase[:, None]
 
 
 class _TrackError:
@@ -437,18 +415,13 @@ class _ErrorBlocks:
         return errors
 
 def _variant(scenario: Scenario) -> ArmVariant:
-    spring = next((d for d in scenario.disturbances if isinstance(d, Spring)), None)
-    return ArmVariant(
-        payload_mass_kg=scenario.payload_mass_kg,
-        spring_stiffness_n_per_m=spring.stiffness_n_per_m if spring else 0.0,
-        spring_anchor_m=spring.anchor_m if spring else (0.25, 0.1),
-    )
+    return ArmVariant(payload_mass_kg=scenario.payload_mass_kg, edits=scenario.disturbances)
 
 
 class _TraceRecorder:
     """Preallocated per-step arrays of a batch, cut into per-scenario Traces at the end."""
 
-    def __init__(self, n: int, n_steps: int, controllers: list[tuple[slice, object]]) -> None:
+    def __init__(self, n: int, n_steps: int, controllers: list[tuple[slice, Controller]]) -> None:
         self.q = np.zeros((n_steps + 1, n, 2))
         self.qd = np.zeros((n_steps + 1, n, 2))
         self.error = np.zeros((n_steps + 1, n))
@@ -456,9 +429,9 @@ class _TraceRecorder:
         self.torque = np.zeros((n_steps, n, 2))
         self.estimate = np.full((n_steps, n, 2), np.nan)
         self.inertia = np.full((n_steps, n, 2), np.nan)
-        self.is_afc = np.zeros(n, dtype=bool)
+        self.has_signals = np.zeros(n, dtype=bool)
         for arms, controller in controllers:
-            self.is_afc[arms] = isinstance(controller, AFCController)
+            self.has_signals[arms] = bool(controller.signals_exposed)
 
     def state(self, k: int, q: np.ndarray, qd: np.ndarray, error: np.ndarray) -> None:
         self.q[k], self.qd[k], self.error[k] = q, qd, error
@@ -469,12 +442,16 @@ class _TraceRecorder:
         self.current[k], self.torque[k], self.q[k + 1], self.qd[k + 1], self.error[k + 1] = (
             current, torque_measured, q, qd, error)
 
-    def afc(self, k: int, arms: slice, terms: object) -> None:
-        self.estimate[k, arms] = terms.disturbance_estimate  # type: ignore[attr-defined]
-        self.inertia[k, arms] = terms.inertia  # type: ignore[attr-defined]
+    def signals(self, k: int, arms: slice, controller: Controller) -> None:
+        """The signals the controller exposes after its call at step k."""
+        signals = controller.signals
+        if "disturbance_estimate_nm" in signals:
+            self.estimate[k, arms] = signals["disturbance_estimate_nm"]
+        if "inertia_estimate_kgm2" in signals:
+            self.inertia[k, arms] = signals["inertia_estimate_kgm2"]
 
     def traces(self, arm: int, ref: JointReference, kinematics: TwoLinkKinematics) -> Traces:
-        afc = self.is_afc[arm]
+        afc = self.has_signals[arm]
         return Traces(
             time_s=ref.time_s,
             q=self.q[:, arm],

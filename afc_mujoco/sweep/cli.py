@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 import sys
-from enum import Enum
+from enum import StrEnum
 from pathlib import Path
 from typing import Annotated
 
@@ -14,18 +14,14 @@ from rich.markup import escape
 from rich.table import Table
 
 from afc_mujoco.sweep.executors import DEFAULT_BATCH_SIZE, DaskExecutor, LocalExecutor
-from afc_mujoco.sweep.spec import SweepError, build_spec, parameter_table
+from afc_mujoco.sweep.parameters import SweepError, parameter_table
 from afc_mujoco.sweep.run import PlainProgress, RichProgress, SweepInterrupted, SweepProgress, run_sweep
+from afc_mujoco.sweep.spec import build_spec
 
 
-class ExecutorName(str, Enum):
+class ExecutorName(StrEnum):
     local = "local"
     dask = "dask"
-
-
-class InertiaModelName(str, Enum):
-    plant = "plant"
-    nominal = "nominal"
 
 
 _WORKERS = os.cpu_count() or 1
@@ -38,10 +34,6 @@ def sweep(
     param: Annotated[list[str] | None, typer.Option(
         "--param", "-p", help="NAME=VALUES, repeatable: a value, a list a,b,c, or a range start:stop:count "
         "(start:stop:count:log for geometric). Crossed into a grid; see --list-parameters.")] = None,
-    inertia_model: Annotated[InertiaModelName | None, typer.Option(
-        "--inertia-model", help="AFC's H: plant (the simulated arm, the paper's assumption) or nominal "
-        "(the MJCF's arm: payload_mass_kg then changes the plant only). Same as -p inertia_model=...",
-        show_default=False)] = None,
     out: Annotated[Path, typer.Option("--out", help="Folder for plan.json, batches/, results.csv/.json, "
                                        "timings.json and figures/.")] = Path("results/sweep"),
     workers: Annotated[int, typer.Option("--workers", min=1, help="Worker processes (local) or "
@@ -70,11 +62,10 @@ def sweep(
     if list_parameters:
         _print_parameters(console)
         return
-    given = spec_file is not None or bool(param) or inertia_model is not None
+    given = spec_file is not None or bool(param)
     if not given and not resume:
         raise SweepError("nothing to sweep: give a TOML file and/or -p NAME=VALUES (see --list-parameters)")
-    fixed = {"inertia_model": inertia_model.value} if inertia_model is not None else None
-    spec = build_spec(spec_file, param or (), heatmaps=heatmap or (), lines=line or (), fixed=fixed) \
+    spec = build_spec(spec_file, param or (), heatmaps=heatmap or (), lines=line or ()) \
         if given or not resume else None
     wanted = build_spec(heatmaps=heatmap or (), lines=line or ()).figures if (heatmap or line) else None
     runner = DaskExecutor(scheduler, workers) if executor is ExecutorName.dask or scheduler else LocalExecutor(workers)

@@ -25,6 +25,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
+from afc_mujoco.errors import AfcMujocoError
 from afc_mujoco.sim.scenario import Scenario
 from afc_mujoco.sim.simulation import ScenarioResult, simulate
 
@@ -181,7 +182,7 @@ def _drain(progress_queue: Any, progress: ProgressCallback | None) -> None:
 # --- a Dask cluster -----------------------------------------------------------------------------
 
 
-class ClusterError(RuntimeError):
+class ClusterError(AfcMujocoError, RuntimeError):
     """The cluster extra is not installed, or its scheduler cannot be reached."""
 
 

@@ -20,7 +20,8 @@ from pathlib import Path
 from typing import Any
 
 from afc_mujoco.results import prepare_output_dir
-from afc_mujoco.sweep.spec import PARAMETERS, FigureSpec, format_value
+from afc_mujoco.sweep.parameters import format_value, parameters
+from afc_mujoco.sweep.spec import FigureSpec
 
 MAX_PANELS = 16
 MAX_LINES = 12
@@ -48,7 +49,7 @@ def load_rows(results_json: Path) -> tuple[list[dict[str, Any]], list[str]]:
 
 def default_figures(rows: Sequence[dict[str, Any]], swept: Sequence[str]) -> FigureSpec:
     """A heat map of the first two numeric swept parameters, or a line plot of the only one."""
-    numeric = [name for name in swept if PARAMETERS[name].numeric]
+    numeric = [name for name in swept if parameters()[name].numeric]
     if len(numeric) >= 2:
         return FigureSpec(heatmaps=((numeric[0], numeric[1]),))
     if len(numeric) == 1:
@@ -75,7 +76,7 @@ def draw_sweep_figures(results_json: Path, spec: FigureSpec, out_dir: Path) -> l
 
 def _axis_values(rows: Sequence[dict[str, Any]], name: str) -> list[Any]:
     values = list(dict.fromkeys(r[name] for r in rows if r[name] is not None))
-    return sorted(values) if PARAMETERS[name].numeric else values
+    return sorted(values) if parameters()[name].numeric else values
 
 
 def _facets(rows: Sequence[dict[str, Any]], names: Sequence[str]) -> list[tuple[Any, ...]]:
@@ -179,7 +180,7 @@ def heatmap(figure_class: Any, rows: Sequence[dict[str, Any]], swept: Sequence[s
         axes[k // columns][k % columns].set_visible(False)
     if mesh is not None and norm is not None:
         bar = fig.colorbar(mesh, ax=axes, label="mean track error [mm]", shrink=0.85)
-        ticks = _log_ticks(norm.vmin, norm.vmax)
+        ticks = _log_ticks(float(norm.vmin), float(norm.vmax))  # type: ignore[arg-type]
         bar.set_ticks(ticks)
         label = _distinct_labels(ticks)
         bar.ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: label.format(v)))
@@ -193,7 +194,7 @@ def line_plot(figure_class: Any, rows: Sequence[dict[str, Any]], swept: Sequence
     """Mean track error against x, one line per combination of the other swept parameters."""
     if x not in swept:
         raise FigureError(f"line plot: '{x}' is not swept (swept: {', '.join(swept) or 'nothing'})")
-    if not PARAMETERS[x].numeric:
+    if not parameters()[x].numeric:
         raise FigureError(f"line plot: '{x}' is not numeric; use it in a heat map instead")
     from matplotlib.ticker import FuncFormatter, LogLocator
 

@@ -4,7 +4,7 @@
 | --------------------------- | ---- |
 | `plan.json`                 | the sweep: every scenario's parameters and the batches; written first |
 | `batches/batch-NNNNN.json`  | one finished batch's results, written atomically as soon as it finishes |
-| `results.csv`               | one row per scenario: `index`, every parameter of `sweep.PARAMETERS` (empty where it does not apply), `stable`, `diverged_at_s`, `mean_error_m`, `rms_error_m`, `max_error_m` [m] |
+| `results.csv`               | one row per scenario: `index`, every parameter of `sweep.parameters` (empty where it does not apply), `stable`, `diverged_at_s`, `mean_error_m`, `rms_error_m`, `max_error_m` [m] |
 | `results.json`              | the same scenarios with their full parameters as `results.case_record` writes them, the versions, `complete` |
 | `timings.json`              | wall time and arm-steps per second of the last invocation: the one file that changes between runs |
 | `figures/*.png`             | heat maps and line plots of the mean track error (extra `plot`) |
@@ -20,8 +20,8 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import json
 import io
+import json
 import sys
 import time
 from collections.abc import Sequence
@@ -29,26 +29,25 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol, TextIO
 
-from afc_mujoco.sweep.executors import DEFAULT_BATCH_SIZE, Batch, Executor, plan_batches
-from afc_mujoco.sim.metrics import TrackingMetrics
+from afc_mujoco.errors import AfcMujocoError
 from afc_mujoco.results import case_record, prepare_output_dir, versions, write_atomic, write_json
+from afc_mujoco.sim.metrics import TrackingMetrics
 from afc_mujoco.sim.simulation import ScenarioResult
-from afc_mujoco.sweep.spec import (
-    PARAMETERS,
-    FigureSpec,
+from afc_mujoco.sweep.executors import DEFAULT_BATCH_SIZE, Batch, Executor, plan_batches
+from afc_mujoco.sweep.parameters import (
     Point,
     SweepError,
-    SweepSpec,
-    fingerprint,
+    controller_part,
     format_value,
+    parameters,
     scenarios_of,
     varying,
 )
+from afc_mujoco.sweep.spec import FigureSpec, SweepSpec, fingerprint
 
 PLAN_FORMAT = "afc-mujoco sweep plan v1"
 RESULTS_FORMAT = "afc-mujoco sweep results v1"
 METRICS = ("stable", "diverged_at_s", "mean_error_m", "rms_error_m", "max_error_m")
-CSV_COLUMNS = ("index", *PARAMETERS, *METRICS)
 
 
 # --- the plan and the folder --------------------------------------------------------------------
@@ -81,7 +80,7 @@ class Plan:
             raise SweepError(f"plan.json is not a {PLAN_FORMAT} file")
         figures = data.get("figures", {})
         plan = cls(
-            points=[{name: p.get(name) for name in PARAMETERS} for p in data["scenarios"]],
+            points=_points(data["scenarios"]),
             batches=[tuple(b) for b in data["batches"]],
             figures=FigureSpec(tuple(tuple(p) for p in figures.get("heatmap", [])),  # type: ignore[misc]
                                tuple(figures.get("line", []))),
@@ -89,6 +88,18 @@ class Plan:
         if plan.fingerprint != data.get("fingerprint"):
             raise SweepError("plan.json was changed by hand: its scenarios do not match its fingerprint")
         return plan
+
+
+def _points(stored: list[dict[str, Any]]) -> list[Point]:
+    """Points of a plan.json, over the parameters of today's parts (a user's controllers loaded first)."""
+    try:
+        for point in stored:
+            if point.get("controller") is not None:
+                controller_part(str(point["controller"]))
+    except AfcMujocoError as error:
+        raise SweepError(f"plan.json names a controller that cannot be loaded: {error}") from None
+    names = parameters()
+    return [{name: point.get(name) for name in names} for point in stored]
 
 
 class RunFolder:
@@ -187,10 +198,11 @@ def write_results(out: Path, plan: Plan, scenarios: Sequence[Any], records: dict
     rows = []
     text = io.StringIO()
     writer = csv.writer(text, lineterminator="\n")
-    writer.writerow(CSV_COLUMNS)
+    names = list(plan.points[0]) if plan.points else list(parameters())
+    writer.writerow(["index", *names, *METRICS])
     for index in done:
         point, record = plan.points[index], records[index]
-        writer.writerow([index, *(format_value(point[name]) for name in PARAMETERS),
+        writer.writerow([index, *(format_value(point.get(name)) for name in names),
                          *(format_value(record[name]) for name in METRICS)])
         rows.append({"index": index, "sweep": point, **case_record(_result_of(scenarios[index], record))})
     payload: dict[str, Any] = {

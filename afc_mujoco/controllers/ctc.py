@@ -1,0 +1,65 @@
+"""Computed-torque control (inverse-dynamics control; Spong, Hutchinson & Vidyasagar, *Robot
+Modeling and Control*, 2006, sec. 9.3; Craig, *Introduction to Robotics*, ch. 10).
+
+τ = H(q) (θ̈d + Kp e + Kd ė) + C(q, q̇) q̇ + g(q),   I = τ / Kt
+
+with H, C q̇ and g from MuJoCo's recursive Newton-Euler (`mj_rne`) on the controller's own model
+at the measured state: "plant" (exact, payload changes included) or "nominal" (the MJCF's arm).
+With an exact model and no disturbance the error obeys ë + Kd ė + Kp e = 0; the gains are AFC's
+outer loop (Kp = 750 s^-2, Kd = 500 s^-1), so CTC and AFC differ only in how they get the torque:
+CTC from a model, AFC from measurements. Check (tests): at the reference state its torque equals
+`mj_inverse` of the reference motion.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from afc_mujoco.controllers.base import (
+    CONTROLLERS,
+    Controller,
+    ControllerContext,
+    Measurement,
+    ReferenceSample,
+    model_param,
+)
+from afc_mujoco.controllers.outer_loop import kd_param, kp_param, reference_acceleration
+from afc_mujoco.parameters import Parameters
+
+
+@dataclass(frozen=True, kw_only=True)
+class CTCGains(Parameters):
+    """τ = H(q)(θ̈d + Kp e + Kd ė) + C q̇ + g, the model chosen by `model`."""
+
+    part = "ctc"
+    kp: float = kp_param()
+    kd: float = kd_param()
+    model: str = model_param()
+
+
+@CONTROLLERS.register
+class CTCController(Controller):
+    """Computed-torque control of a set of arms (per-arm gains)."""
+
+    name = "ctc"
+    label = "CTC"
+    color = (148, 103, 189)  # purple
+    parameters = CTCGains
+
+    def __init__(self, params: Sequence[CTCGains], context: ControllerContext) -> None:
+        super().__init__(params, context)
+        self.kp, self.kd = self.per_joint("kp"), self.per_joint("kd")
+        self.feedforward = np.ones_like(self.kp)
+        self.kt = context.kt
+        self.dynamics = context.dynamics(params[0].model)
+        self.qdd_ref, self.scratch, self.current = (np.zeros_like(self.kp) for _ in range(3))
+
+    def currents(self, m: Measurement, ref: ReferenceSample) -> np.ndarray:
+        """I = inverse dynamics(q, q̇, θ̈ref) / Kt (n, joints) [A]."""
+        reference_acceleration(m.q, m.qd, ref.q, ref.qd, ref.qdd, self.kp, self.kd, self.feedforward,
+                               self.qdd_ref, self.scratch)
+        np.divide(self.dynamics.inverse_dynamics(m.q, m.qd, self.qdd_ref), self.kt, out=self.current)
+        return self.current

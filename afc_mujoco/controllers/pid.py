@@ -1,0 +1,91 @@
+"""PID joint control with anti-windup: the textbook answer to a constant disturbance torque.
+
+τ = Kp e + Ki ∫e dt + Kd ė per joint (e = θd − θ), current I = τ / Kt. The integral is the
+rectangle sum of e·h and is clamped so that |Ki ∫e| never exceeds `integral_limit_nm`
+(anti-windup by clamping; Spong, Hutchinson & Vidyasagar, *Robot Modeling and Control*, 2006,
+sec. 8.3 (PID compensator), and Åström & Hägglund, *PID Controllers*, 1995, sec. 3.5).
+
+Tuning rule (pole placement on each joint taken alone, J s² θ = τ): the closed loop
+J s³ + Kd s² + Kp s + Ki has a triple pole at −ω, so Kp = 3ω²J, Kd = 3ωJ, Ki = ω³J, with J the
+joint's diagonal inertia H_ii of the controller's model at the path's start and ω =
+√(750 s^-2) ≈ 27.4 rad/s by default: the natural frequency of AFC's outer loop (Kp = 750 s^-2).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from afc_mujoco.controllers.base import (
+    CONTROLLERS,
+    Controller,
+    ControllerContext,
+    Measurement,
+    ReferenceSample,
+    model_param,
+)
+from afc_mujoco.controllers.outer_loop import PAPER_KP_S2
+from afc_mujoco.controllers.pd import pd_torque
+from afc_mujoco.parameters import Parameters, param
+
+
+@dataclass(frozen=True, kw_only=True)
+class PIDGains(Parameters):
+    """Triple-pole PID per joint (module docstring): bandwidth ω, integral clamp, model for J."""
+
+    part = "pid"
+    bandwidth_rad_s: float = param(math.sqrt(PAPER_KP_S2), unit="rad/s", low=0.0, low_open=True,
+                                   help="ω of the triple closed-loop pole at −ω (default: √Kp of AFC's outer loop)")
+    integral_limit_nm: float = param(50.0, unit="N m", low=0.0, low_open=True,
+                                     help="anti-windup: the largest torque the integral term may give")
+    model: str = model_param()
+
+
+def pid_gains(bandwidth_rad_s: np.ndarray, inertia: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(Kp [N m/rad], Ki [N m/(rad s)], Kd [N m s/rad]) placing a triple pole at −ω for inertia J (n, joints)."""
+    w = bandwidth_rad_s
+    return 3.0 * w * w * inertia, w * w * w * inertia, 3.0 * w * inertia
+
+
+def pid_torque(q: np.ndarray, qd: np.ndarray, q_ref: np.ndarray, qd_ref: np.ndarray, kp: np.ndarray,
+               ki: np.ndarray, kd: np.ndarray, integral: np.ndarray, integral_bound: np.ndarray, h: float,
+               out: np.ndarray, scratch: np.ndarray) -> np.ndarray:
+    """τ (n, joints) [N m] into out; integral (n, joints) [rad s] is advanced by e·h and clamped to ±bound."""
+    pd_torque(q, qd, q_ref, qd_ref, kp, kd, out, scratch)
+    np.subtract(q_ref, q, out=scratch)
+    scratch *= h
+    integral += scratch
+    np.clip(integral, -integral_bound, integral_bound, out=integral)
+    np.multiply(ki, integral, out=scratch)
+    out += scratch
+    return out
+
+
+@CONTROLLERS.register
+class PIDController(Controller):
+    """PID joint control of a set of arms, gains from the tuning rule of the module docstring."""
+
+    name = "pid"
+    label = "PID"
+    color = (44, 160, 44)  # green
+    parameters = PIDGains
+
+    def __init__(self, params: Sequence[PIDGains], context: ControllerContext) -> None:
+        super().__init__(params, context)
+        start_pose = np.broadcast_to(context.reference.q[0], (context.n_arms, context.n_joints))
+        inertia = context.dynamics(params[0].model).inertia_diagonal(start_pose).copy()
+        self.kp, self.ki, self.kd = pid_gains(self.per_joint("bandwidth_rad_s"), inertia)
+        self.integral_bound = self.per_joint("integral_limit_nm") / self.ki  # [rad s]
+        self.integral = np.zeros_like(self.kp)
+        self.kt, self.h = context.kt, context.timestep_s
+        self.current, self.scratch = np.zeros_like(self.kp), np.zeros_like(self.kp)
+
+    def currents(self, m: Measurement, ref: ReferenceSample) -> np.ndarray:
+        """I = τ / Kt (n, joints) [A]."""
+        pid_torque(m.q, m.qd, ref.q, ref.qd, self.kp, self.ki, self.kd, self.integral, self.integral_bound,
+                   self.h, self.current, self.scratch)
+        self.current /= self.kt
+        return self.current

@@ -1,0 +1,82 @@
+"""Time-delay control (Youcef-Toumi & Ito, "A time delay controller for systems with unknown
+dynamics", ASME J. Dyn. Sys. Meas. Control 112, 1990).
+
+τ_k = τ_{k−1} − M̄ θ̈_{k−1} + M̄ (θ̈d + Kp e + Kd ė),   I = τ_k / Kt
+
+The unknown dynamics are estimated from one step ago: τ_{k−1} is the controller's own previous
+command (no torque sensor needed) and θ̈_{k−1} the measured acceleration over the last step.
+M̄ = c·diag(H(q)), as AFC's IN. With ideal actuators the command is what the torque sensor reads,
+so TDC with Kp, Kd, c equal to AFC's is AFC with feed-forward and Kc = 1: the same law, written
+from the other side (tests check it to machine precision). They part where the actuator does
+not do what it is told.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from afc_mujoco.controllers.afc import c_param
+from afc_mujoco.controllers.base import (
+    CONTROLLERS,
+    Controller,
+    ControllerContext,
+    Measurement,
+    ReferenceSample,
+    model_param,
+)
+from afc_mujoco.controllers.outer_loop import kd_param, kp_param, reference_acceleration
+from afc_mujoco.parameters import Parameters
+
+
+@dataclass(frozen=True, kw_only=True)
+class TDCGains(Parameters):
+    """Time-delay control with M̄ = c·diag(H); the outer loop always has feed-forward."""
+
+    part = "tdc"
+    kp: float = kp_param()
+    kd: float = kd_param()
+    c: float = c_param(0.8)
+    model: str = model_param()
+
+
+def tdc_torque(qdd_ref: np.ndarray, qdd: np.ndarray, diag_h: np.ndarray, c: np.ndarray, torque: np.ndarray,
+               inertia: np.ndarray, estimate: np.ndarray, scratch: np.ndarray) -> np.ndarray:
+    """τ_k into torque (n, joints) [N m], which holds τ_{k−1} on entry; M̄ into inertia, τ_{k−1} − M̄ θ̈ into estimate."""
+    np.multiply(diag_h, c, out=inertia)
+    np.multiply(inertia, qdd, out=scratch)
+    np.subtract(torque, scratch, out=estimate)
+    np.multiply(inertia, qdd_ref, out=torque)
+    torque += estimate
+    return torque
+
+
+@CONTROLLERS.register
+class TDCController(Controller):
+    """Time-delay control of a set of arms (per-arm gains)."""
+
+    name = "tdc"
+    label = "TDC"
+    color = (255, 127, 14)  # orange
+    parameters = TDCGains
+    signals_exposed = ("disturbance_estimate_nm", "inertia_estimate_kgm2")
+
+    def __init__(self, params: Sequence[TDCGains], context: ControllerContext) -> None:
+        super().__init__(params, context)
+        self.kp, self.kd, self.c = (self.per_joint(f) for f in ("kp", "kd", "c"))
+        self.feedforward = np.ones_like(self.kp)
+        self.kt = context.kt
+        self.dynamics = context.dynamics(params[0].model)
+        self.torque = np.zeros_like(self.kp)  # τ_{k−1}: nothing commanded before the first step
+        self.qdd_ref, self.scratch, self.current = (np.zeros_like(self.kp) for _ in range(3))
+
+    def currents(self, m: Measurement, ref: ReferenceSample) -> np.ndarray:
+        """I = τ_k / Kt (n, joints) [A]; M̄ and τ_{k−1} − M̄ θ̈_{k−1} in self.signals."""
+        reference_acceleration(m.q, m.qd, ref.q, ref.qd, ref.qdd, self.kp, self.kd, self.feedforward,
+                               self.qdd_ref, self.scratch)
+        tdc_torque(self.qdd_ref, m.qdd, self.dynamics.inertia_diagonal(m.q), self.c, self.torque,
+                   self.signals["inertia_estimate_kgm2"], self.signals["disturbance_estimate_nm"], self.scratch)
+        np.divide(self.torque, self.kt, out=self.current)
+        return self.current

@@ -1,0 +1,87 @@
+"""Harmonic end-point force (the paper's "horizontal harmonic force 15 sin(5t) N at the end of link 2")."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from afc_mujoco.arms.kinematics import TwoLinkKinematics
+from afc_mujoco.arms.model import BatchModel
+from afc_mujoco.disturbances.base import DISTURBANCES, Applier, Disturbance
+from afc_mujoco.errors import PartError
+from afc_mujoco.parameters import param
+
+MAX_DISTURBANCE_FORCE_N = 1e4
+
+
+@DISTURBANCES.register
+@dataclass(frozen=True, kw_only=True)
+class HarmonicForce(Disturbance):
+    """End-point force A sin(ω t) [N] along a world (x, y) direction, through `xfrc_applied` of the
+    payload body (whose centre of mass is the end point), held over each step."""
+
+    name = "harmonic"
+    label = "harmonic force"
+    controller_sees = "nothing directly; it acts on the end point, the sensors see its effect on the joints"
+    amplitude_n: float = param(15.0, unit="N", low=-MAX_DISTURBANCE_FORCE_N, high=MAX_DISTURBANCE_FORCE_N,
+                               help="harmonic end-point force amplitude A in A sin(ω t)")
+    frequency_rad_s: float = param(5.0, unit="rad/s", low=0.0, help="harmonic force frequency ω")
+    direction: tuple[float, ...] = param((1.0, 0.0), unit="-", length=2,
+                                         help="world (x, y) direction of the force (normalised; (1, 0): the "
+                                              "paper's 'horizontal')")
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if math.hypot(*self.direction) == 0.0:
+            raise PartError("harmonic.direction must not be the zero vector")
+
+    def force(self, time_s: np.ndarray) -> np.ndarray:
+        """The force (T, 2) [N] at instants time_s (T,)."""
+        direction = np.asarray(self.direction, dtype=float)
+        amplitude = self.amplitude_n * direction / np.linalg.norm(direction)
+        return amplitude * np.sin(self.frequency_rad_s * time_s)[:, None]
+
+    def joint_torque(self, kinematics: TwoLinkKinematics, q: np.ndarray, qd: np.ndarray,
+                     time_s: np.ndarray) -> np.ndarray:
+        """Jᵀ(q) F(t)."""
+        return (np.swapaxes(kinematics.jacobian(q), -1, -2) @ self.force(time_s)[..., None])[..., 0]
+
+
+class _HarmonicApplier(Applier):
+    """Writes A sin(ω t) each step straight into `xfrc_applied` of the payloads (a view when evenly spaced)."""
+
+    per_step = True
+
+    def __init__(self, per_arm: list[Disturbance | None], batch: BatchModel, data: mujoco.MjData) -> None:
+        super().__init__(per_arm, batch, data)
+        n = len(per_arm)
+        self.amplitude = np.zeros((n, 2))  # amplitude times unit direction [N]
+        self.frequency = np.zeros(n)  # [rad/s]
+        for arm, d in enumerate(per_arm):
+            if isinstance(d, HarmonicForce):
+                direction = np.asarray(d.direction, dtype=float)
+                self.amplitude[arm] = d.amplitude_n * direction / np.linalg.norm(direction)
+                self.frequency[arm] = d.frequency_rad_s
+        self.phase = np.empty(n)
+        body = batch.payload_body
+        first, stride = int(body[0]), int(body[1] - body[0]) if n > 1 else 1
+        evenly = stride > 0 and np.array_equal(body, first + stride * np.arange(n))
+        self.target = data.xfrc_applied[first::stride][:n, :2] if evenly else None  # (n, 2) view
+
+    def before_step(self, k: int, t: float) -> None:
+        np.multiply(self.frequency, t, out=self.phase)
+        np.sin(self.phase, out=self.phase)
+        if self.target is not None:
+            np.multiply(self.amplitude, self.phase[:, None], out=self.target)
+        else:
+            self.data.xfrc_applied[self.batch.payload_body, :2] = self.amplitude * self.phase[:, None]
+
+    def freeze(self, arms: np.ndarray) -> None:
+        self.amplitude[arms] = 0.0
+        self.data.xfrc_applied[self.batch.payload_body[arms]] = 0.0
+
+
+HarmonicForce.applier = _HarmonicApplier
