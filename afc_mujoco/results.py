@@ -87,5 +87,6 @@ def case_record(result: ScenarioResult) -> dict[str, Any]:
         "mean_error_m": metrics.mean_error_m if metrics else None,
         "rms_error_m": metrics.rms_error_m if metrics else None,
         "max_error_m": metrics.max_error_m if metrics else None,
+        "peak_current_a": result.peak_current_a,
         "paper_mean_error_m": paper_mean_error_m(scenario),
     }

@@ -36,7 +36,7 @@ import mujoco
 from afc_mujoco import __version__
 from afc_mujoco.controllers import AFCGains, PDGains
 from afc_mujoco.paper.bench import RunReport, bench_scenarios, write_results
-from afc_mujoco.recording.recording import RECORDING_FILE, StreamedRecording
+from afc_mujoco.recording import RECORDING_FILE, StreamedRecording
 from afc_mujoco.sim.scenario import SimulationSettings
 from afc_mujoco.sim.simulation import simulate
 

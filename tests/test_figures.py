@@ -62,8 +62,8 @@ def test_report_writes_the_papers_figures_and_the_table(report_dir: Path) -> Non
 def test_table_is_the_printed_table_of_results_json(bench_dir: Path, report_dir: Path) -> None:
     lines = (report_dir / "table.md").read_text().splitlines()
     assert lines[0] == ("| controller | disturbance | mean (mm) | paper (mm) | ours/paper | rms (mm) | max (mm) "
-                        "| verdict |")
-    assert lines[1] == "|---|---|---:|---:|---:|---:|---:|---|"
+                        "| peak current (A) | verdict |")
+    assert lines[1] == "|---|---|---:|---:|---:|---:|---:|---:|---|"
     records = json.loads((bench_dir / "results.json").read_text())["cases"]
     assert len(lines) == 2 + len(records)
     for line, record in zip(lines[2:], records, strict=True):

@@ -22,13 +22,16 @@ from afc_mujoco.cli.app import app, main
 from afc_mujoco.controllers import AFCGains, PDGains
 from afc_mujoco.controllers.dynamics import DynamicsModel
 from afc_mujoco.paper.bench import bench_scenarios, run_scenarios
-from afc_mujoco.recording import recording
-from afc_mujoco.recording.recording import (
+from afc_mujoco.recording import (
     RECORDING_FILE,
     REFERENCE_PATHS,
     SCALAR_ENTITIES,
     documented_paths,
+    entities,
     read_recording,
+    reader,
+    stream,
+    writer,
 )
 from afc_mujoco.results import OutputError
 from afc_mujoco.sim.scenario import INTEGRATORS, Scenario, SimulationSettings
@@ -50,7 +53,7 @@ def bench_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @pytest.fixture(scope="module")
-def contents(bench_dir: Path) -> recording.RecordingContents:
+def contents(bench_dir: Path) -> reader.RecordingContents:
     return read_recording(bench_dir / RECORDING_FILE)
 
 
@@ -194,7 +197,7 @@ def test_vectorised_diag_h_equals_mujoco_at_every_pose(payload) -> None:
     dynamics = DynamicsModel(batch, slice(None))
     expected = np.array([dynamics.inertia_diagonal(q[i : i + 1])[0].copy() for i in range(len(q))])
     scenario = Scenario(payload_mass_kg=payload)
-    np.testing.assert_allclose(recording.plant_inertia_diagonal(scenario, q), expected, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(entities.plant_inertia_diagonal(scenario, q), expected, rtol=1e-12, atol=1e-15)
 
 
 # --- the layout -----------------------------------------------------------------------------------------
@@ -279,7 +282,7 @@ def test_unwritable_recording_is_a_one_line_error_and_leaves_nothing(tmp_path, m
 
 def test_recording_into_a_missing_folder_raises_output_error(tmp_path: Path) -> None:
     with pytest.raises(OutputError, match="cannot write recording"):
-        recording.write_recording(tmp_path / "missing" / RECORDING_FILE, _short_results(), command="test")
+        writer.write_recording(tmp_path / "missing" / RECORDING_FILE, _short_results(), command="test")
     assert list(tmp_path.iterdir()) == []
 
 
@@ -287,16 +290,16 @@ def test_interrupted_write_leaves_no_file_that_looks_complete(tmp_path, monkeypa
     final = tmp_path / RECORDING_FILE
     final.write_bytes(b"RRF2 the previous run")
     seen: list[list[str]] = []
-    log_case = recording._log_case
+    log_case = writer._log_case
 
     def interrupted(*args, **kwargs):
         seen.append(sorted(p.name for p in tmp_path.iterdir()))
         log_case(*args, **kwargs)
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(recording, "_log_case", interrupted)
+    monkeypatch.setattr(writer, "_log_case", interrupted)
     with pytest.raises(KeyboardInterrupt):
-        recording.write_recording(final, _short_results(), command="test")
+        writer.write_recording(final, _short_results(), command="test")
     partial = [n for n in seen[0] if n != RECORDING_FILE]
     assert len(partial) == 1 and partial[0].startswith(f".{RECORDING_FILE}.") and partial[0].endswith(".partial")
     assert sorted(p.name for p in tmp_path.iterdir()) == [RECORDING_FILE]
@@ -304,7 +307,7 @@ def test_interrupted_write_leaves_no_file_that_looks_complete(tmp_path, monkeypa
 
 
 def test_written_recording_is_readable_by_others(tmp_path: Path) -> None:
-    path = recording.write_recording(tmp_path / RECORDING_FILE, _short_results(), command="test")
+    path = writer.write_recording(tmp_path / RECORDING_FILE, _short_results(), command="test")
     assert path.stat().st_mode & 0o044  # not a private temporary file
 
 
@@ -322,7 +325,7 @@ def test_written_recording_is_readable_by_others(tmp_path: Path) -> None:
     ({}, "win32", None),
 ])
 def test_headless_detection(env, platform, reason) -> None:
-    found = recording.headless_reason(env, platform)
+    found = reader.headless_reason(env, platform)
     assert (found is None) if reason is None else found.startswith(reason)
 
 
@@ -370,7 +373,7 @@ def test_a_diverged_case_is_logged_up_to_its_divergence_not_frozen(tmp_path: Pat
     settings = SimulationSettings(duration_s=0.2)
     results = run_scenarios(bench_scenarios(AFCGains(c=1.6), PDGains(), settings), keep_traces=True).results
     assert not results[1].stable and results[5].stable  # AFC (torque) diverges, PD does not
-    contents = read_recording(recording.write_recording(tmp_path / RECORDING_FILE, results, command="test"))
+    contents = read_recording(writer.write_recording(tmp_path / RECORDING_FILE, results, command="test"))
     diverged = results[1].diverged_at_s
     error = contents.series["/afc/torque/track_error_mm"]
     assert error.time_s[-1] == pytest.approx(diverged - STEP_S) and error.time_s[-1] < diverged
@@ -385,7 +388,7 @@ def test_a_diverged_case_is_logged_up_to_its_divergence_not_frozen(tmp_path: Pat
 # --- written while the simulation runs --------------------------------------------------------------
 
 def _streamed(path: Path, scenarios: list[Scenario], *, block_steps: int, keep_process: bool = False) -> list:
-    with recording.StreamedRecording(path, scenarios, command="test", keep_process=keep_process) as streamed:
+    with stream.StreamedRecording(path, scenarios, command="test", keep_process=keep_process) as streamed:
         results = simulate(scenarios, on_block=streamed.add, block_steps=block_steps)
         streamed.finish(results)
     return results
@@ -406,7 +409,7 @@ def test_streamed_recording_equals_the_one_written_after_the_run(tmp_path, durat
     scenarios = bench_scenarios(AFCGains(c=c), PDGains(), SimulationSettings(duration_s=duration_s))
     results = simulate(scenarios, keep_traces=True)
     assert all(r.stable for r in results) == (c < 1.0)
-    after = recording.write_recording(tmp_path / "after.rrd", results, command="test")
+    after = writer.write_recording(tmp_path / "after.rrd", results, command="test")
     streamed = tmp_path / "streamed.rrd"
     streamed_results = _streamed(streamed, scenarios, block_steps=block_steps)
     assert [r.metrics for r in streamed_results] == [r.metrics for r in results]
@@ -439,7 +442,7 @@ def test_interrupted_streamed_recording_leaves_no_file_and_no_process(tmp_path) 
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        with recording.StreamedRecording(final, SCENARIOS, command="test") as streamed:
+        with stream.StreamedRecording(final, SCENARIOS, command="test") as streamed:
             process = streamed._process.popen
             simulate(SCENARIOS, on_block=interrupted, block_steps=100)
     partial = [n for n in seen[0] if n != RECORDING_FILE]
@@ -447,12 +450,12 @@ def test_interrupted_streamed_recording_leaves_no_file_and_no_process(tmp_path) 
     assert sorted(p.name for p in tmp_path.iterdir()) == [RECORDING_FILE]
     assert final.read_bytes() == b"RRF2 the previous run"  # the old file, untouched
     assert process.poll() is not None  # stopped and reaped, not kept for another recording
-    assert all(p.popen is not process for p in recording._RecordingProcess.idle)
+    assert all(p.popen is not process for p in stream._RecordingProcess.idle)
 
 
 def test_a_recording_process_that_dies_is_a_one_line_error(tmp_path) -> None:
     scenarios = SCENARIOS[:1]
-    with recording.StreamedRecording(tmp_path / RECORDING_FILE, scenarios, command="test") as streamed:
+    with stream.StreamedRecording(tmp_path / RECORDING_FILE, scenarios, command="test") as streamed:
         streamed._process.popen.kill()
         results = simulate(scenarios, on_block=streamed.add)
         with pytest.raises(OutputError) as error:
@@ -465,7 +468,7 @@ def test_a_recording_process_that_dies_is_a_one_line_error(tmp_path) -> None:
 
 def test_a_recording_process_whose_parent_is_gone_removes_its_file_and_exits(tmp_path) -> None:
     scenarios = SCENARIOS[:1]
-    streamed = recording.StreamedRecording(tmp_path / RECORDING_FILE, scenarios, command="test",
+    streamed = stream.StreamedRecording(tmp_path / RECORDING_FILE, scenarios, command="test",
                                            keep_process=False)
     temporary, process = streamed.temporary, streamed._process.popen
     try:
@@ -484,13 +487,13 @@ def test_a_finished_recording_leaves_its_process_to_the_next(tmp_path) -> None:
     scenarios = SCENARIOS[:1]
     pids = []
     for name in ("a.rrd", "b.rrd"):
-        with recording.StreamedRecording(tmp_path / name, scenarios, command="test") as streamed:
+        with stream.StreamedRecording(tmp_path / name, scenarios, command="test") as streamed:
             pids.append(streamed._process.popen.pid)
             streamed.finish(simulate(scenarios, on_block=streamed.add))
     assert pids[0] == pids[1]
-    (idle,) = recording._RecordingProcess.idle
-    recording._stop_idle_processes()  # what happens when this process exits
-    assert idle.popen.poll() == 0 and recording._RecordingProcess.idle == []
+    (idle,) = stream._RecordingProcess.idle
+    stream._stop_idle_processes()  # what happens when this process exits
+    assert idle.popen.poll() == 0 and stream._RecordingProcess.idle == []
     for name in ("a.rrd", "b.rrd"):
         assert read_recording(tmp_path / name).time_range_s == (0.0, pytest.approx(DURATION_S))
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.rrd", "b.rrd"]
@@ -502,7 +505,7 @@ def test_commands_leave_no_recording_process_behind(bench_dir: Path) -> None:
     children = [p for p in Path("/proc").iterdir() if p.name.isdigit() and (p / "stat").exists()
                 and _parent_pid(p) == me]
     assert not [p for p in children if b"_serve" in _cmdline(p)]
-    assert recording._RecordingProcess.idle == []
+    assert stream._RecordingProcess.idle == []
 
 
 def _parent_pid(proc: Path) -> str:
@@ -525,4 +528,4 @@ def test_recording_imports_rerun_only_in_the_recording_process(tmp_path: Path) -
     done = subprocess.run(command, capture_output=True, text=True, check=True)
     assert read_recording(tmp_path / RECORDING_FILE).time_range_s == (0.0, pytest.approx(0.01))
     imported = [line.rsplit("|", 1)[-1].strip() for line in done.stderr.splitlines() if "|" in line]
-    assert "rerun" not in imported and "afc_mujoco.recording.recording" in imported
+    assert "rerun" not in imported and "afc_mujoco.recording.stream" in imported

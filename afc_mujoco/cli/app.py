@@ -18,8 +18,8 @@ from afc_mujoco import __version__
 from afc_mujoco.errors import AfcMujocoError
 from afc_mujoco.paper.bench import RunReport, field_scenarios, run_scenarios, table_rows, write_results
 from afc_mujoco.paper.table import DISTURBANCE_CASES
+from afc_mujoco.recording import RECORDING_FILE, StreamedRecording, viewer_command
 from afc_mujoco.recording.figures import write_report
-from afc_mujoco.recording.recording import RECORDING_FILE, StreamedRecording, viewer_command
 from afc_mujoco.results import prepare_output_dir
 from afc_mujoco.sim.scenario import INTEGRATORS, Scenario, SimulationSettings
 from afc_mujoco.sim.simulation import simulate
@@ -33,7 +33,7 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
     rich_markup_mode=None,  # help texts hold units in square brackets, not markup
 )
-console = Console(width=110) if not sys.stdout.isatty() else Console()
+console = Console(width=150) if not sys.stdout.isatty() else Console()
 
 
 def _print_version(value: bool) -> None:

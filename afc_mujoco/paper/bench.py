@@ -104,6 +104,7 @@ def record_rows(records: list[dict[str, Any]]) -> list[dict[str, str]]:
             "ours/paper": f"{mean / paper:.2f}" if stable and paper else "-",
             "rms (mm)": f"{rec['rms_error_m'] * 1e3:.4f}" if stable else "-",
             "max (mm)": f"{rec['max_error_m'] * 1e3:.4f}" if stable else "-",
+            "peak current (A)": f"{rec['peak_current_a']:.2f}" if stable and rec.get("peak_current_a") is not None else "-",
             "verdict": "stable" if stable else f"UNSTABLE at {rec['diverged_at_s']:.3f} s",
         })
     return rows

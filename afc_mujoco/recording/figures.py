@@ -21,7 +21,8 @@ import numpy as np
 from afc_mujoco.controllers import CONTROLLERS
 from afc_mujoco.errors import AfcMujocoError
 from afc_mujoco.paper.bench import record_rows
-from afc_mujoco.recording.recording import RECORDING_FILE, REFERENCE, RecordingContents, read_recording
+from afc_mujoco.recording.entities import RECORDING_FILE, REFERENCE
+from afc_mujoco.recording.reader import RecordingContents, read_recording
 from afc_mujoco.results import OutputError, prepare_output_dir, write_atomic
 
 RESULTS_FILE = "results.json"

@@ -98,6 +98,7 @@ class ScenarioResult:
     diverged_at_s: float | None
     metrics: TrackingMetrics | None
     traces: Traces | None
+    peak_current_a: float | None = None  # largest |motor current| over the run [A]; None when it diverged
 
 
 def simulate(
@@ -233,6 +234,7 @@ class BatchRun:
         if recorder:
             recorder.state(0, q, qd, np.zeros(n))
         per_step = disturbances.per_step
+        current_high, current_low = np.zeros((n, batch.n_joints)), np.zeros((n, batch.n_joints))  # [A]
         tracking = _TrackError(self.kinematics, n)
         errors = _ErrorBlocks(n)
         ref_end_point = ref.end_point[:, :, None]  # (T+1, 2, 1): broadcasts over the arms
@@ -251,6 +253,8 @@ class BatchRun:
                 if bad.any():
                     self._freeze(bad, k, disturbances, q, qd, ctrl, last_q, frozen, diverged_step)
                     any_frozen = True
+            np.maximum(current_high, ctrl, out=current_high)
+            np.minimum(current_low, ctrl, out=current_low)
             for applier in per_step:
                 applier.before_step(k, k * h)
             np.copyto(last_q, q)
@@ -285,7 +289,8 @@ class BatchRun:
             progress(n_steps * n - reported)
         if on_block is not None and recorder is not None:
             on_block(self._block(recorder, handed, n_steps + 1, n_steps, diverged_step))
-        return self._results(errors.accumulator(), diverged_step, recorder if self.keep_traces else None)
+        peak = np.maximum(current_high, -current_low).max(axis=1)  # (n,) [A]
+        return self._results(errors.accumulator(), diverged_step, peak, recorder if self.keep_traces else None)
 
     def _block(self, recorder: _TraceRecorder, start: int, states: int, inputs: int,
                diverged_step: np.ndarray) -> TraceBlock:
@@ -313,7 +318,7 @@ class BatchRun:
         current[arms] = 0.0
         disturbances.freeze(arms)
 
-    def _results(self, errors: ErrorAccumulator, diverged_step: np.ndarray,
+    def _results(self, errors: ErrorAccumulator, diverged_step: np.ndarray, peak_current_a: np.ndarray,
                  recorder: _TraceRecorder | None) -> list[ScenarioResult]:
         h = self.settings.timestep_s
         sorted_results = []
@@ -325,6 +330,7 @@ class BatchRun:
                 stable=bool(stable),
                 diverged_at_s=None if stable else round(float(diverged_step[arm] * h), 9),
                 metrics=errors.metrics(arm) if stable else None,
+                peak_current_a=float(peak_current_a[arm]) if stable else None,
                 traces=traces,
             ))
         results: list[ScenarioResult | None] = [None] * len(self.order)

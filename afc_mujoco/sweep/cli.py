@@ -93,7 +93,7 @@ def sweep(
 def _print_parameters(console: Console) -> None:
     table = Table(title=escape("Sweep parameters (-p NAME=VALUES, or keys of a TOML [grid])"))
     for column in ("name", "default", "applies to", "meaning"):
-        table.add_column(column, overflow="fold")
+        table.add_column(column, overflow="fold", no_wrap=column == "name")  # a name is copied whole
     for row in parameter_table():
         table.add_row(*(escape(v) for v in row.values()))  # units such as [s] are not markup
     console.print(table)

@@ -180,6 +180,7 @@ def result_record(index: int, result: ScenarioResult) -> dict[str, Any]:
         "mean_error_m": m.mean_error_m if m else None,
         "rms_error_m": m.rms_error_m if m else None,
         "max_error_m": m.max_error_m if m else None,
+        "peak_current_a": result.peak_current_a,
     }
 
 
@@ -188,7 +189,7 @@ def _result_of(scenario: Any, record: dict[str, Any]) -> ScenarioResult:
     if record["mean_error_m"] is not None:
         metrics = TrackingMetrics(record["mean_error_m"], record["rms_error_m"], record["max_error_m"])
     return ScenarioResult(scenario=scenario, stable=record["stable"], diverged_at_s=record["diverged_at_s"],
-                          metrics=metrics, traces=None)
+                          metrics=metrics, traces=None, peak_current_a=record.get("peak_current_a"))
 
 
 def write_results(out: Path, plan: Plan, scenarios: Sequence[Any], records: dict[int, dict[str, Any]]) -> None:

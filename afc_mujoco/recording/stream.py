@@ -1,0 +1,323 @@
+"""Writing a recording while the simulation runs: a second process receives blocks of trace rows.
+
+See `StreamedRecording`.
+"""
+
+from __future__ import annotations
+
+import atexit
+import os
+import pickle
+import queue
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from afc_mujoco.recording.entities import APPLICATION_ID
+from afc_mujoco.recording.writer import BLOCK_ARRAYS, RecordingLog, TraceRows, check_one_file, commit_file
+from afc_mujoco.results import OutputError, case_record, create_temporary, versions
+from afc_mujoco.sim.scenario import Scenario
+from afc_mujoco.sim.simulation import ScenarioResult, TraceBlock
+
+# --- writing while the simulation runs -------------------------------------------------------------
+
+class StreamedRecording:
+    """A recording written by a second process while the simulation runs, block after block.
+
+        with StreamedRecording(path, scenarios, command="bench") as recording:
+            results = simulate(scenarios, on_block=recording.add)
+            recording.finish(results)
+            ...  # write what depends on the recording being complete
+
+    The recording process starts here, so that it imports rerun while this one simulates. `add`
+    hands it each TraceBlock (pickled here, sent by a thread, so the simulation never waits on
+    the pipe); it logs the blocks as whole columns on the other core, joining those that queued
+    up, so that when the run ends only the last block, each case's info and static path, and
+    the flush are left. `finish` waits for the file, then renames it into place. Leaving the
+    `with` block without that (an error, Ctrl-C) stops the process and removes the temporary file.
+
+    keep_process: after a recording that finished, keep the process for the next
+    StreamedRecording of this Python process (it has rerun imported already; an idle one waits
+    for its next file, and exits with this process). False: it exits with this recording.
+    """
+
+    def __init__(self, path: Path, scenarios: Sequence[Scenario], *, command: str,
+                 keep_process: bool = True) -> None:
+        if not scenarios:
+            raise ValueError("a recording needs at least one scenario")
+        check_one_file(scenarios)
+        self.path = path
+        self.keep_process = keep_process
+        self.temporary = create_temporary(path, "recording")
+        self._outbox: queue.SimpleQueue[bytes | None] = queue.SimpleQueue()
+        self._committed = self._closed = False
+        self._sender: threading.Thread | None = None
+        try:
+            self._process = _RecordingProcess.take()
+        except BaseException as error:
+            self.temporary.unlink(missing_ok=True)
+            if isinstance(error, OSError):
+                raise OutputError(f"cannot write recording '{path}': cannot start a process: {error}") from None
+            raise
+        try:
+            self._sender = threading.Thread(target=self._send, name="afc-mujoco recording", daemon=True)
+            self._sender.start()
+            self._put(("start", {"temporary": str(self.temporary), "scenarios": list(scenarios),
+                                 "command": command, "versions": versions(), "keep": keep_process}))
+        except BaseException:  # not yet in a `with` block: clean up here
+            self.close()
+            raise
+
+    def add(self, block: TraceBlock) -> None:
+        """`simulate`'s on_block: hand the block's rows to the recording process (copied now)."""
+        self._put(("rows", {"start": block.start, "scenarios": block.scenarios,
+                            "diverged_at_s": block.diverged_at_s,
+                            **{name: getattr(block, name) for name in BLOCK_ARRAYS}}))
+
+    def finish(self, results: Sequence[ScenarioResult]) -> Path:
+        """Send the results' records, wait for the file and rename it to path; OutputError if it fails."""
+        assert self._sender is not None
+        self._put(("end", [case_record(r) for r in results]))
+        self._outbox.put(None)
+        self._sender.join()
+        kind, message = self._process.reply()
+        if kind != "ok":
+            raise OutputError(f"cannot write recording '{self.path}': {message}")
+        commit_file(self.temporary, self.path)
+        self._committed = True
+        return self.path
+
+    def close(self) -> None:
+        """Keep or reap the process of a finished recording; otherwise stop it and remove the temporary file."""
+        if self._closed:
+            return
+        self._closed = True
+        if self._committed and self.keep_process:
+            self._process.park()
+        else:
+            self._process.stop(kill=not self._committed)
+        if self._sender is not None:
+            self._outbox.put(None)  # a sender still waiting for messages (after an error) ends
+            self._sender.join()
+        if not self._committed:
+            self.temporary.unlink(missing_ok=True)
+
+    def __enter__(self) -> StreamedRecording:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _put(self, message: tuple[str, Any]) -> None:
+        self._outbox.put(pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL))
+
+    def _send(self) -> None:
+        """The sending thread: messages into the process's stdin until None."""
+        pipe = self._process.popen.stdin
+        assert pipe is not None
+        try:
+            while (data := self._outbox.get()) is not None:
+                pipe.write(data)
+                pipe.flush()
+        except OSError:  # the process ended: finish() reports why
+            pass
+
+
+class _RecordingProcess:
+    """A recording process (`_serve`), and the file its stderr goes to, for the error messages."""
+
+    idle: list[_RecordingProcess] = []  # at most one, waiting for its next recording
+
+    def __init__(self) -> None:
+        self.stderr = tempfile.TemporaryFile()
+        try:
+            self.popen = subprocess.Popen(
+                [sys.executable, "-c", _SERVE], stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self.stderr,
+                env={**os.environ, "MUJOCO_GL": "disable"})  # it never renders: skip importing OpenGL
+        except BaseException:
+            self.stderr.close()
+            raise
+
+    @classmethod
+    def take(cls) -> _RecordingProcess:
+        """An idle process of an earlier recording if one is still there, or a new one."""
+        while cls.idle:
+            process = cls.idle.pop()
+            if process.popen.poll() is None:
+                return process
+            process.stop(kill=True)
+        return cls()
+
+    def park(self) -> None:
+        """Keep this process, whose recording finished, for the next one (or stop it if one is kept)."""
+        if self.popen.poll() is None and not self.idle:
+            self.idle.append(self)
+        else:
+            self.stop(kill=False)
+
+    def reply(self) -> tuple[str, Any]:
+        """The process's reply to a recording's end: ("ok", None) or ("error", one line)."""
+        try:  # the reply, not the end of the output: the process may still be exiting
+            kind, message = pickle.load(self.popen.stdout)  # type: ignore[arg-type]
+            return kind, message
+        except Exception:  # no reply: the process ended early
+            code = self.popen.wait()
+            self.stderr.seek(0)
+            lines = [line.strip() for line in self.stderr.read().decode(errors="replace").splitlines()]
+            last = next((line for line in reversed(lines) if line), None)
+            return "error", f"the recording process ended with exit code {code}" + (f": {last}" if last else "")
+
+    def stop(self, *, kill: bool) -> None:
+        """End the process (killed, or told by the end of its input) and reap it."""
+        if kill and self.popen.poll() is None:
+            self.popen.kill()
+        for pipe in (self.popen.stdin, self.popen.stdout):
+            try:
+                if pipe:
+                    pipe.close()
+            except OSError:
+                pass
+        try:
+            self.popen.wait(timeout=None if kill else 10.0)
+        except subprocess.TimeoutExpired:
+            self.popen.kill()
+            self.popen.wait()
+        self.stderr.close()
+
+
+@atexit.register
+def _stop_idle_processes() -> None:
+    while _RecordingProcess.idle:
+        _RecordingProcess.idle.pop().stop(kill=False)
+
+
+_SERVE = (f"import sys; sys.path.insert(0, {str(Path(__file__).resolve().parents[2])!r}); "
+          "from afc_mujoco.recording.stream import _serve; _serve()")
+
+
+def _serve() -> None:
+    """The recording process of StreamedRecording: pickled messages on stdin, replies on stdout.
+
+    For each recording: ("start", header), ("rows", block) …, ("end", records), answered by
+    ("ok", None) once the file is complete, or ("error", one line). After an "ok" of a header
+    with "keep", it waits for the next "start"; otherwise, and at the end of its input, it exits.
+    When the input ends in the middle of a recording (the parent is gone), it removes the
+    temporary file and replies nothing.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle: it stops this process
+    _off_the_parents_core()  # before any thread starts, so that they all inherit it
+    reply = os.fdopen(os.dup(sys.stdout.fileno()), "wb")
+    os.dup2(sys.stderr.fileno(), sys.stdout.fileno())  # stray output must not mix with the replies
+    inbox: queue.SimpleQueue[tuple[str, Any] | None] = queue.SimpleQueue()
+    threading.Thread(target=_receive, args=(sys.stdin.buffer, inbox), daemon=True).start()
+    while (message := inbox.get()) is not None:
+        kind, header = message
+        if kind != "start":
+            continue
+        try:
+            outcome = _write_stream(header, inbox)
+        except Exception as error:  # the bindings raise RuntimeError, ValueError, OSError
+            outcome = ("error", (str(error).splitlines() or [type(error).__name__])[0])
+        if outcome is None:
+            Path(header["temporary"]).unlink(missing_ok=True)
+            break
+        pickle.dump(outcome, reply)
+        reply.flush()
+        if outcome[0] != "ok" or not header.get("keep"):
+            break
+    os._exit(0)  # every file is closed: skip the interpreter's teardown (0.1 s with rerun loaded)
+
+
+def _off_the_parents_core() -> None:
+    """Run this process's threads (and those started later) on the cores the parent is not on.
+
+    While logging, rerun works on two threads (ours and its file writer): on two cores, they
+    would take turns with the simulation on its core. A lower priority would not do: with another
+    program on the second core, the recording would fall behind and the end would wait for it.
+    Linux only, and only where there is a core to spare.
+    """
+    if not hasattr(os, "sched_setaffinity"):
+        return
+    try:
+        allowed = os.sched_getaffinity(0)
+        with open(f"/proc/{os.getppid()}/stat") as stat:  # field 39: the core it last ran on
+            parent_core = int(stat.read().rsplit(")", 1)[1].split()[36])
+        if allowed - {parent_core}:
+            os.sched_setaffinity(0, allowed - {parent_core})
+    except (OSError, ValueError, IndexError):
+        pass  # only an optimisation
+
+
+def _receive(source: Any, inbox: queue.SimpleQueue) -> None:
+    """Unpickle messages from source into inbox as they arrive; None at the end."""
+    try:
+        while True:
+            inbox.put(pickle.load(source))
+    except Exception:  # EOFError at the end; a truncated message if the parent died mid-way
+        inbox.put(None)
+
+
+def _write_stream(header: dict[str, Any], inbox: queue.SimpleQueue) -> tuple[str, Any] | None:
+    """One recording from its "start" header to its "end": the outcome, or None if the input ended."""
+    import rerun as rr
+
+    _off_the_parents_core()  # again: a kept process's parent may have moved; rerun's new threads follow
+    rec = rr.RecordingStream(APPLICATION_ID)
+    try:
+        rec.save(header["temporary"])
+    except RuntimeError as error:
+        return "error", str(error)
+    scenarios = header["scenarios"]
+    log = RecordingLog(rec, scenarios)
+    log.start(header["command"], header["versions"])
+    rows = scenarios[0].simulation.n_steps + 1  # state rows of the whole run
+    pending: list[dict[str, Any]] = []
+    laid_out = False  # the layout waits for a moment with no rows to log: rows first
+    with open(header["temporary"], "rb") as written:
+        while (message := inbox.get()) is not None:
+            kind, payload = message
+            if kind == "rows":
+                pending.append(payload)
+                if not inbox.empty():
+                    continue  # a backlog (say, while rerun was imported): one pass for all of it
+                # Each pass costs a call per entity: join blocks until they are as many rows as are
+                # still to come (a few passes in all), so that the last pass before the end is done
+                # long before it, and the end is left with only the last block.
+                received = payload["start"] + len(payload["time_s"])
+                if received - pending[0]["start"] < rows - received:
+                    continue
+                log.rows(TraceRows.of_blocks(pending, scenarios))
+                pending = []
+                if not laid_out and inbox.empty():
+                    log.layout()
+                    laid_out = True
+                rec.flush()
+                _write_back(written.fileno())
+            elif kind == "end":
+                if pending:
+                    log.rows(TraceRows.of_blocks(pending, scenarios))
+                if not laid_out:
+                    log.layout()
+                log.end(payload)
+                rec.disconnect()  # flushes and closes the file
+                return "ok", None
+    return None
+
+
+def _write_back(fd: int) -> None:
+    """Have the kernel write out what the file holds so far, while the simulation runs.
+
+    Renaming a file over an existing one makes ext4 start writing out all of the new file first
+    (about 10 ms for 18 MB, at the very end); written out pass by pass, little is left by then.
+    """
+    try:
+        (os.fdatasync if hasattr(os, "fdatasync") else os.fsync)(fd)
+    except OSError:
+        pass  # only an optimisation
+
+
