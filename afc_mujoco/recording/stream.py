@@ -22,7 +22,8 @@ from afc_mujoco.recording.entities import APPLICATION_ID
 from afc_mujoco.recording.writer import BLOCK_ARRAYS, RecordingLog, TraceRows, check_one_file, commit_file
 from afc_mujoco.results import OutputError, case_record, create_temporary, versions
 from afc_mujoco.sim.scenario import Scenario
-from afc_mujoco.sim.simulation import ScenarioResult, TraceBlock
+from afc_mujoco.sim.simulation import ScenarioResult
+from afc_mujoco.sim.traces import TraceBlock
 
 # --- writing while the simulation runs -------------------------------------------------------------
 
