@@ -1,8 +1,46 @@
-"""afc-mujoco: the Mailah-Hewit-Meeran Active Force Control experiment, rebuilt on MuJoCo."""
+"""afc-mujoco: the Mailah-Hewit-Meeran Active Force Control experiment, rebuilt on MuJoCo.
 
+The Python API (the README's "Python API" section has a runnable example):
+
+| name | what |
+| --- | --- |
+| `simulate(scenarios, keep_traces=False)` | run scenarios (batched), a `ScenarioResult` each |
+| `Scenario`, `SimulationSettings` | a scenario: controller parameters, disturbances, settings |
+| `AFCGains`, `PDGains`, `PIDGains`, `CTCGains`, `TDCGains`, `DOBGains` | the built-in controllers' parameters |
+| `ConstantTorque`, `HarmonicForce`, `Spring`, `JointFriction`, `PayloadChange` | the built-in disturbances |
+| `CONTROLLERS`, `DISTURBANCES`, `Controller`, `Disturbance` | the registries and the base classes of parts |
+| `bench_scenarios`, `field_scenarios` | the paper's eight cases; a field of controllers x cases |
+| `case_record` | one result as results.json holds it |
+| `AfcMujocoError` | the base class of every error a user can cause |
+"""
+
+from importlib import import_module
 from importlib.metadata import PackageNotFoundError, version
+from typing import Any
 
 try:
     __version__ = version("afc-mujoco")
 except PackageNotFoundError:  # running from a source tree that was never installed
     __version__ = "0.0.0+source"
+
+_EXPORTS = {
+    "simulate": "afc_mujoco.sim.simulation", "ScenarioResult": "afc_mujoco.sim.simulation",
+    "Scenario": "afc_mujoco.sim.scenario", "SimulationSettings": "afc_mujoco.sim.scenario",
+    "AFCGains": "afc_mujoco.controllers", "PDGains": "afc_mujoco.controllers", "PIDGains": "afc_mujoco.controllers",
+    "CTCGains": "afc_mujoco.controllers", "TDCGains": "afc_mujoco.controllers", "DOBGains": "afc_mujoco.controllers",
+    "CONTROLLERS": "afc_mujoco.controllers", "Controller": "afc_mujoco.controllers",
+    "ConstantTorque": "afc_mujoco.disturbances", "HarmonicForce": "afc_mujoco.disturbances",
+    "Spring": "afc_mujoco.disturbances", "JointFriction": "afc_mujoco.disturbances",
+    "PayloadChange": "afc_mujoco.disturbances", "DISTURBANCES": "afc_mujoco.disturbances",
+    "Disturbance": "afc_mujoco.disturbances",
+    "bench_scenarios": "afc_mujoco.paper.bench", "field_scenarios": "afc_mujoco.paper.bench",
+    "case_record": "afc_mujoco.results", "AfcMujocoError": "afc_mujoco.errors",
+}
+__all__ = ["__version__", *_EXPORTS]
+
+
+def __getattr__(name: str) -> Any:
+    """The API's names, imported when first used (so that `import afc_mujoco` stays light)."""
+    if name in _EXPORTS:
+        return getattr(import_module(_EXPORTS[name]), name)
+    raise AttributeError(f"module 'afc_mujoco' has no attribute '{name}'")
