@@ -345,7 +345,8 @@ def test_view_opens_the_folders_recording_with_the_rerun_next_to_python(bench_di
     monkeypatch.setattr(sys, "platform", "linux")
     code, _, _, calls = _view(monkeypatch, capsys, str(bench_dir))
     assert code == 0
-    assert calls == [[str(Path(sys.executable).parent / "rerun"), str(bench_dir / RECORDING_FILE)]]
+    # --new: a viewer of its own, never a stream into someone else's on rerun's default port 9876
+    assert calls == [[str(Path(sys.executable).parent / "rerun"), "--new", str(bench_dir / RECORDING_FILE)]]
 
 
 @pytest.mark.parametrize("env", [{"CI": "true", "DISPLAY": ":0"}, {}])

@@ -83,19 +83,45 @@ def test_every_scenario_parameter_reaches_the_scenario():
     assert (pd.controller.kp, pd.controller.kd) == (500.0, 3.0)
 
 
+def test_old_names_are_aliases_of_the_new_ones(tmp_path):
+    old = ["controller=afc,pd", "c=0.5", "kc=0.9", "inertia_model=nominal", "pd_kd=3", "disturbance=torque",
+           "torque_nm=4"]
+    new = ["controller=afc,pd", "afc.c=0.5", "afc.kc=0.9", "afc.model=nominal", "pd.kd=3", "disturbance=torque",
+           "torque.torque_nm=4"]
+    spec = build_spec(params=old)
+    assert [name for name, _ in spec.grids[0].axes] == ["controller", "afc.c", "afc.kc", "afc.model", "pd.kd",
+                                                        "disturbance", "torque.torque_nm"]
+    points = spec.points()
+    assert points == build_spec(params=new).points()  # the same scenarios, hence the same fingerprint
+    assert all(set(p) == set(parameters()) for p in points)  # results and CSV columns: new names only
+    assert not {"c", "kc", "inertia_model", "pd_kd", "torque_nm"} & set(parameters())
+    afc, pd = scenarios_of(points)
+    assert afc.controller == AFCGains(c=0.5, kc=0.9, model="nominal") and pd.controller.kd == 3.0
+    assert afc.disturbances[0].torque_nm == (4.0, 4.0)
+    path = tmp_path / "old.toml"
+    path.write_text('[grid]\ncontroller = ["afc", "pd"]\nc = 0.5\nkc = 0.9\ninertia_model = "nominal"\n'
+                    'pd_kd = 3\ndisturbance = "torque"\ntorque_nm = 4\n[figures]\nline = "c"\n')
+    from_file = load_spec_file(path)
+    assert from_file.points() == points and from_file.figures.lines == ("afc.c",)
+    with pytest.raises(SweepError, match="^--param: parameter 'afc.c' given twice$"):
+        build_spec(params=["c=0.5", "afc.c=0.6"])
+
+
 @pytest.mark.parametrize(("param", "message"), [
-    ("cc=1", "--param: unknown parameter 'cc' (did you mean 'c'?)"),
-    ("c", "--param needs NAME=VALUES (e.g. c=0.2:1.6:8), got 'c'"),
-    ("c=0.1:2", "parameter 'c': bad range '0.1:2' (write start:stop:count, e.g. 0.2:1.6:8)"),
-    ("c=1:2:0", "parameter 'c': range '1:2:0' needs a whole count >= 1, got 0"),
-    ("c=-1", "parameter 'c': -1.0 is not allowed: c must be a positive finite number, got -1.0"),
-    ("c=abc", "parameter 'c': 'abc' is not a number"),
-    ("c=nan", "parameter 'c': 'nan' is not a finite number"),
+    ("afc.cc=1", "--param: unknown parameter 'afc.cc' (did you mean 'afc.c'?)"),
+    ("afc.c", "--param needs NAME=VALUES (e.g. c=0.2:1.6:8), got 'afc.c'"),
+    ("afc.c=0.1:2", "parameter 'afc.c': bad range '0.1:2' (write start:stop:count, e.g. 0.2:1.6:8)"),
+    ("afc.c=1:2:0", "parameter 'afc.c': range '1:2:0' needs a whole count from 1 to 100000, got 0"),
+    ("afc.c=-1", "parameter 'afc.c': -1.0 is not allowed: afc.c must be a positive finite number, got -1.0"),
+    ("afc.c=abc", "parameter 'afc.c': 'abc' is not a number"),
+    ("afc.c=nan", "parameter 'afc.c': 'nan' is not a finite number"),
     ("timestep_s=0.001:0.01:3:log2", "parameter 'timestep_s': range spacing must be 'linear' or 'log', got 'log2'"),
     ("integrator=rk5", "parameter 'integrator': 'rk5' is not one of euler, rk4, implicit, implicitfast"),
     ("disturbance=torq", "parameter 'disturbance': 'torq' is not a disturbance "
-                         "(use none, torque, harmonic, spring, or kinds joined by '+')"),
-    ("feedforward=maybe", "parameter 'feedforward': 'maybe' is not true or false"),
+                         "(use none, torque, spring, harmonic, friction, payload, or kinds joined by '+')"),
+    ("afc.feedforward=maybe", "parameter 'afc.feedforward': 'maybe' is not true or false"),
+    ("torque.torque_nm=1;2;3", "parameter 'torque.torque_nm': (1.0, 2.0, 3.0) is not allowed: "
+                               "torque.torque_nm must be 2 numbers, got (1.0, 2.0, 3.0)"),
     ("payload_mass_kg=-0.1", "parameter 'payload_mass_kg': -0.1 is not allowed: "
                              "payload mass must be a finite number >= 0, got -0.1"),
 ])
@@ -105,10 +131,16 @@ def test_bad_option_values_name_the_key_and_the_value(param, message):
     assert str(error.value) == message
 
 
-def test_a_parameter_no_scenario_has_is_an_error():
-    with pytest.raises(SweepError, match="^parameter 'spring_stiffness_n_per_m' applies only to scenarios with "
-                                         "the spring disturbance, and no scenario of the sweep has it$"):
-        build_spec(params=["spring_stiffness_n_per_m=100,200"]).points()
+def test_a_parameter_no_scenario_has_is_an_error(tmp_path):
+    with pytest.raises(SweepError, match="^parameter 'spring.stiffness_n_per_m' applies only to scenarios with "
+                                         "the spring disturbance, and no scenario has it$"):
+        build_spec(params=["spring.stiffness_n_per_m=100,200"]).points()
+    path = tmp_path / "grid.toml"
+    path.write_text('[[grid]]\ndisturbance = "torque"\n"spring.stiffness_n_per_m" = [100, 200]\n'
+                    '[[grid]]\ndisturbance = "spring"\n')
+    with pytest.raises(SweepError, match="^parameter 'spring.stiffness_n_per_m' applies only to scenarios with "
+                                         "the spring disturbance, and no scenario of its grid has it$"):
+        load_spec_file(path).points()
 
 
 def test_bad_combinations_name_their_values():
@@ -119,16 +151,17 @@ def test_bad_combinations_name_their_values():
 TOML = """
 [[grid]]
 controller = "afc"
-c = { start = 0.4, stop = 0.8, count = 3 }
+"afc.c" = { start = 0.4, stop = 0.8, count = 3 }
 disturbance = ["none", "torque+spring"]
+"spring.anchor_m" = [0.2, 0.05]
 
 [[grid]]
 controller = "pd"
-pd_kd = "2.5,5"
+pd.kd = "2.5,5"
 
 [figures]
-heatmap = ["c", "disturbance"]
-line = "c"
+heatmap = ["afc.c", "disturbance"]
+line = "afc.c"
 """
 
 
@@ -137,26 +170,31 @@ def test_toml_file_grids_and_figures(tmp_path):
     path.write_text(TOML)
     spec = load_spec_file(path)
     points = spec.points()
-    assert [(p["controller"], p["c"], p["disturbance"]) for p in points[:6]] == [
+    assert [(p["controller"], p["afc.c"], p["disturbance"]) for p in points[:6]] == [
         ("afc", c, d) for c in (0.4, 0.6, 0.8) for d in ("none", "spring+torque")]
-    assert [(p["controller"], p["pd_kd"]) for p in points[6:]] == [("pd", 2.5), ("pd", 5.0)]
-    assert spec.figures.heatmaps == (("c", "disturbance"),) and spec.figures.lines == ("c",)
+    assert [p["spring.anchor_m"] for p in points[:6]] == [None, (0.2, 0.05)] * 3  # an inner array is one vector
+    assert [(p["controller"], p["pd.kd"]) for p in points[6:]] == [("pd", 2.5), ("pd", 5.0)]
+    assert spec.figures.heatmaps == (("afc.c", "disturbance"),) and spec.figures.lines == ("afc.c",)
     # a --param replaces the key in every grid (and adds it where missing)
-    both = build_spec(path, ["duration_s=2", "c=0.5"]).points()
+    both = build_spec(path, ["duration_s=2", "afc.c=0.5"]).points()
     assert {p["duration_s"] for p in both} == {2.0}
-    assert {p["c"] for p in both if p["controller"] == "afc"} == {0.5}
+    assert {p["afc.c"] for p in both if p["controller"] == "afc"} == {0.5}
 
 
 @pytest.mark.parametrize(("text", "message"), [
-    ("[grid]\ncc = 1\n", "[grid] unknown parameter 'cc' (did you mean 'c'?)"),
-    ("[grid]\nc = -1\n", "[grid] parameter 'c': -1.0 is not allowed: c must be a positive finite number, got -1.0"),
-    ("[grid]\nc = true\n", "[grid] parameter 'c': True is not a number"),
-    ("[grid]\nc = []\n", "[grid] parameter 'c': empty list"),
-    ("[grid]\nc = { start = 1, stop = 2 }\n",
-     "[grid] parameter 'c': a range table needs start, stop, count (and optionally spacing)"),
-    ("[grids]\nc = 1\n", "unknown table or key 'grids' (known: grid, figures)"),
+    ("[grid]\n\"afc.cc\" = 1\n", "[grid] unknown parameter 'afc.cc' (did you mean 'afc.c'?)"),
+    ("[grid]\n\"afc.c\" = -1\n",
+     "[grid] parameter 'afc.c': -1.0 is not allowed: afc.c must be a positive finite number, got -1.0"),
+    ("[grid]\n\"afc.c\" = true\n", "[grid] parameter 'afc.c': True is not a number"),
+    ("[grid]\n\"afc.c\" = []\n", "[grid] parameter 'afc.c': empty list"),
+    ("[grid]\n\"afc.c\" = { start = 1, stop = 2 }\n",
+     "[grid] parameter 'afc.c': a range table needs start, stop, count (and optionally spacing)"),
+    ("[grid]\nc = 1\n\"afc.c\" = 2\n", "[grid] parameter 'afc.c' given twice (as 'c' and 'afc.c')"),
+    ("[grid]\n\"afc.c\" = 1\nafc.c = 2\n", "[grid] parameter 'afc.c' given twice (as 'afc.c' and 'afc.c')"),
+    ("[grids]\n\"afc.c\" = 1\n", "unknown table or key 'grids' (known: grid, figures)"),
     ("", "no [grid] table: nothing to sweep"),
-    ("[grid]\nc = 1\n[figures]\nheatmap = [\"c\"]\n", "[figures] heatmap must be a pair of parameter names, got ['c']"),
+    ("[grid]\n\"afc.c\" = 1\n[figures]\nheatmap = [\"afc.c\"]\n",
+     "[figures] heatmap must be a pair of parameter names, got ['afc.c']"),
     ("[grid\n", "not valid TOML: "),
 ])
 def test_toml_errors_name_the_file_the_key_and_the_value(tmp_path, text, message):
@@ -171,7 +209,7 @@ def test_toml_errors_name_the_file_the_key_and_the_value(tmp_path, text, message
 
 
 def test_plan_groups_by_settings_caps_the_size_and_feeds_every_worker():
-    spec = build_spec(params=["c=0.2:1.0:40", "timestep_s=0.001,0.002", SHORT])
+    spec = build_spec(params=["afc.c=0.2:1.0:40", "timestep_s=0.001,0.002", SHORT])
     scenarios = scenarios_of(spec.points())
     batches = plan_batches(scenarios, batch_size=16, workers=2)
     assert sorted(i for b in batches for i in b.indices) == list(range(80))
@@ -191,7 +229,7 @@ def test_plan_groups_by_settings_caps_the_size_and_feeds_every_worker():
 
 
 def _afc_inertia(payload: float, model: str) -> np.ndarray:
-    scenario = Scenario(controller=AFCGains(inertia_model=model), payload_mass_kg=payload,
+    scenario = Scenario(controller=AFCGains(model=model), payload_mass_kg=payload,
                         simulation=SimulationSettings(duration_s=0.01))
     return simulate([scenario], keep_traces=True)[0].traces
 
@@ -210,7 +248,7 @@ def test_plant_inertia_model_tracks_the_payload_and_nominal_does_not(payload):
 
 
 def test_payload_varies_per_scenario_in_one_batch():
-    points = build_spec(params=["payload_mass_kg=0.1,0.3,0.6", "inertia_model=nominal", "duration_s=1"]).points()
+    points = build_spec(params=["payload_mass_kg=0.1,0.3,0.6", "afc.model=nominal", "duration_s=1"]).points()
     results = simulate(scenarios_of(points))
     errors = [r.metrics.mean_error_m for r in results]
     assert len(set(errors)) == 3
@@ -223,7 +261,7 @@ def test_payload_varies_per_scenario_in_one_batch():
 
 def test_unstable_scenarios_are_flagged_and_never_touch_their_neighbours(tmp_path):
     """One batch mixing stable and unstable c: each stable arm gets its solo result, bit for bit."""
-    spec = build_spec(params=["c=0.5,1.5,0.8,3.0,0.65", "disturbance=none,torque,harmonic", "duration_s=1"])
+    spec = build_spec(params=["afc.c=0.5,1.5,0.8,3.0,0.65", "disturbance=none,torque,harmonic", "duration_s=1"])
     outcome = run_sweep(spec, tmp_path, executor=LocalExecutor(1), batch_size=64, draw=False)
     assert outcome.batches_total == 1 and outcome.complete
     rows = json.loads((tmp_path / "results.json").read_text())["scenarios"]
@@ -240,9 +278,63 @@ def test_unstable_scenarios_are_flagged_and_never_touch_their_neighbours(tmp_pat
             assert row["max_error_m"] == solo.metrics.max_error_m
 
 
+# --- a user's controller -----------------------------------------------------------------------
+
+USER_CONTROLLER = '''
+from dataclasses import dataclass
+
+from afc_mujoco.controllers.base import CONTROLLERS, Controller
+from afc_mujoco.controllers.pd import pd_torque
+from afc_mujoco.parameters import Parameters, param
+
+
+@dataclass(frozen=True, kw_only=True)
+class StiffGains(Parameters):
+    part = "stiff"
+    kp: float = param(700.0, unit="N m/rad", low=0.0, low_open=True, help="position gain")
+    kd: float = param(2.5, unit="N m s/rad", low=0.0, low_open=True, help="velocity gain")
+
+
+@CONTROLLERS.register
+class Stiff(Controller):
+    """PD under another name, defined outside the package."""
+
+    name = "stiff"
+    label = "Stiff"
+    color = (0, 0, 0)
+    parameters = StiffGains
+
+    def __init__(self, params, context):
+        super().__init__(params, context)
+        self.kp, self.kd = self.per_joint("kp"), self.per_joint("kd")
+        self.current, self.scratch = self.kp * 0.0, self.kp * 0.0
+
+    def currents(self, m, ref):
+        pd_torque(m.q, m.qd, ref.q, ref.qd, self.kp, self.kd, self.current, self.scratch)
+        self.current /= self.context.kt
+        return self.current
+'''
+
+
+def test_a_controller_given_by_file_is_swept_with_its_own_parameters_on_worker_processes(tmp_path):
+    """A user's controller (file.py:Class) and its own `stiff.kp` reach the spawned workers: as PD would."""
+    path = tmp_path / "stiff_controller.py"
+    path.write_text(USER_CONTROLLER)
+    spec = build_spec(params=[f"controller={path}:Stiff", "stiff.kp=300,700", "stiff.kd=4", SHORT])
+    assert [p["stiff.kp"] for p in spec.points()] == [300.0, 700.0]
+    assert all(p["afc.c"] is None and p["pd.kp"] is None for p in spec.points())
+    outcome = run_sweep(spec, tmp_path / "out", executor=LocalExecutor(2), batch_size=1, draw=False)
+    assert outcome.complete and outcome.batches_run == 2
+    rows = json.loads((tmp_path / "out" / "results.json").read_text())["scenarios"]
+    assert [r["sweep"]["stiff.kp"] for r in rows] == [300.0, 700.0]
+    pd = [r.metrics.mean_error_m for r in simulate(scenarios_of(
+        build_spec(params=["controller=pd", "pd.kp=300,700", "pd.kd=4", SHORT]).points()))]
+    assert [r["mean_error_m"] for r in rows] == pd and pd[0] != pd[1]
+
+
 # --- files --------------------------------------------------------------------------------------
 
-GRID = ["c=0.5,0.8,1.5", "disturbance=none,torque", "payload_mass_kg=0.1,0.4", SHORT]
+GRID = ["afc.c=0.5,0.8,1.5", "disturbance=none,torque", "payload_mass_kg=0.1,0.4", SHORT]
 
 
 def test_result_files_one_row_per_scenario_with_every_parameter(tmp_path):
@@ -255,12 +347,13 @@ def test_result_files_one_row_per_scenario_with_every_parameter(tmp_path):
     assert [int(r["index"]) for r in rows] == list(range(12))
     assert {r["stable"] for r in rows} == {"true", "false"}
     for row, point in zip(rows, spec.points(), strict=True):
-        assert row["c"] == repr(point["c"]) and row["disturbance"] == point["disturbance"]
-        assert row["torque_nm"] == ("10.0" if point["disturbance"] == "torque" else "")
+        assert row["afc.c"] == repr(point["afc.c"]) and row["disturbance"] == point["disturbance"]
+        assert row["torque.torque_nm"] == ("10.0;10.0" if point["disturbance"] == "torque" else "")
+        assert row["pd.kp"] == "" and row["friction.coulomb_nm"] == ""  # parts not in the sweep: blank
         assert (row["mean_error_m"] == "") is (row["stable"] == "false")
     data = json.loads((tmp_path / "results.json").read_text())
     assert data["complete"] is True and data["scenarios_total"] == 12
-    assert data["swept"] == ["disturbance", "c", "payload_mass_kg"]
+    assert data["swept"] == ["disturbance", "payload_mass_kg", "afc.c"]
     record = data["scenarios"][0]
     assert record["sweep"] == spec.points()[0]
     assert record["parameters"]["gains"]["c"] == 0.5 and record["parameters"]["payload_mass_kg"] == 0.1
@@ -325,13 +418,13 @@ def test_interrupt_keeps_finished_batches_and_resume_finishes_only_the_rest(tmp_
     again = InterruptAfter(99)
     assert run_sweep(spec, out, executor=again, resume=True, draw=False).batches_run == 0 and again.ran == []
     with pytest.raises(SweepError, match="holds a different sweep"):
-        run_sweep(build_spec(params=["c=0.3", SHORT]), out, executor=again, resume=True)
+        run_sweep(build_spec(params=["afc.c=0.3", SHORT]), out, executor=again, resume=True)
 
 
 def test_ctrl_c_on_the_command_line_then_resume(tmp_path):
     """A real SIGINT to the process group (as a terminal sends it) with two worker processes."""
     out = tmp_path / "sweep"
-    args = [sys.executable, "-m", "afc_mujoco", "sweep", "-p", "c=0.4:0.8:5", "-p", "disturbance=none,torque",
+    args = [sys.executable, "-m", "afc_mujoco", "sweep", "-p", "afc.c=0.4:0.8:5", "-p", "disturbance=none,torque",
             "-p", "duration_s=2", "--batch-size", "1", "--workers", "2", "--no-figures", "--out", str(out)]
     process = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     deadline = time.monotonic() + 120
@@ -349,7 +442,7 @@ def test_ctrl_c_on_the_command_line_then_resume(tmp_path):
                               "--no-figures", "--workers", "1"], capture_output=True, text=True, timeout=300)
     assert resumed.returncode == 0, resumed.stderr
     whole = tmp_path / "whole"
-    run_sweep(build_spec(params=["c=0.4:0.8:5", "disturbance=none,torque", "duration_s=2"]), whole,
+    run_sweep(build_spec(params=["afc.c=0.4:0.8:5", "disturbance=none,torque", "duration_s=2"]), whole,
               executor=LocalExecutor(1), batch_size=1, draw=False)
     for name in ("results.csv", "results.json"):
         assert (out / name).read_bytes() == (whole / name).read_bytes()
@@ -362,20 +455,21 @@ def test_ctrl_c_on_the_command_line_then_resume(tmp_path):
 
 def test_sweep_command_writes_results_and_figures(run_cli, tmp_path):
     pytest.importorskip("matplotlib")
-    code, out, err = run_cli("sweep", "-p", "c=0.5,0.8,1.5", "-p", "timestep_s=0.001,0.002",
-                            "-p", "disturbance=none,spring", "-p", SHORT, "--heatmap", "c,timestep_s",
-                            "--line", "c", "--workers", "1", "--out", str(tmp_path))
+    code, out, err = run_cli("sweep", "-p", "afc.c=0.5,0.8,1.5", "-p", "timestep_s=0.001,0.002",
+                            "-p", "disturbance=none,spring", "-p", SHORT, "--heatmap", "afc.c,timestep_s",
+                            "--line", "afc.c", "--workers", "1", "--out", str(tmp_path))
     assert code == 0, err
     assert "12 scenarios" in out and "stable" in out
     assert "sweep: 12 of 12 scenarios to run" in err  # plain progress when not a terminal
-    for name in ("heatmap_c_timestep_s.png", "line_c.png"):
+    for name in ("heatmap_afc.c_timestep_s.png", "line_afc.c.png"):
         assert (tmp_path / "figures" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_sweep_command_bad_input_is_one_line_and_exit_2(run_cli, tmp_path):
-    code, out, err = run_cli("sweep", "-p", "c=0", "--out", str(tmp_path))
+    code, out, err = run_cli("sweep", "-p", "afc.c=0", "--out", str(tmp_path))
     assert code == 2
-    assert err == "afc-mujoco: error: parameter 'c': 0.0 is not allowed: c must be a positive finite number, got 0.0\n"
+    assert err == ("afc-mujoco: error: parameter 'afc.c': 0.0 is not allowed: afc.c must be a positive finite number, "
+                   "got 0.0\n")
     path = tmp_path / "bad.toml"
     path.write_text("[grid]\nintegrator = 'rk5'\n")
     code, _, err = run_cli("sweep", str(path), "--out", str(tmp_path))
@@ -397,21 +491,23 @@ def test_sweep_command_lists_parameters(run_cli):
 
 def test_figures_of_parameters_not_swept_are_reported_not_fatal(tmp_path):
     pytest.importorskip("matplotlib")
-    spec = build_spec(params=["c=0.5,0.8", SHORT], heatmaps=["c,timestep_s"])
+    spec = build_spec(params=["afc.c=0.5,0.8", SHORT], heatmaps=["afc.c,timestep_s"])
     outcome = run_sweep(spec, tmp_path, executor=LocalExecutor(1))
     assert outcome.complete and outcome.figures == ()
-    assert outcome.figure_note == "heat map: 'timestep_s' is not swept (swept: c)"
+    assert outcome.figure_note == "heat map: 'timestep_s' is not swept (swept: afc.c)"
 
 
 def test_batch_objects_report_their_arm_steps():
-    spec = build_spec(params=["c=0.5,0.8", "duration_s=0.5"])
+    spec = build_spec(params=["afc.c=0.5,0.8", "duration_s=0.5"])
     scenarios = scenarios_of(spec.points())
     assert Batch(0, (0, 1), tuple(scenarios)).arm_steps == 1000
 
 
 @pytest.mark.parametrize(("option", "message"), [
-    ("duration_s=0", "parameter 'duration_s': 0.0 is not allowed: duration must be a positive finite number"),
-    ("timestep_s=0", "parameter 'timestep_s': 0.0 is not allowed: timestep must be a positive finite number"),
+    ("duration_s=0", "parameter 'duration_s': 0.0 is not allowed: simulation.duration_s must be a positive finite "
+                     "number, got 0.0"),
+    ("timestep_s=0", "parameter 'timestep_s': 0.0 is not allowed: simulation.timestep_s must be a positive finite "
+                     "number, got 0.0"),
 ])
 def test_step_and_duration_errors_name_their_own_parameter(option, message):
     from afc_mujoco.sweep.spec import parse_param_option

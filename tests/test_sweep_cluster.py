@@ -14,7 +14,7 @@ from afc_mujoco.sweep.executors import ClusterError, DaskExecutor, LocalExecutor
 from afc_mujoco.sweep.spec import build_spec  # noqa: E402
 from afc_mujoco.sweep.run import run_sweep  # noqa: E402
 
-GRID = ["c=0.5,0.8,1.5", "disturbance=none,torque,harmonic", "timestep_s=0.001,0.002", "duration_s=0.3"]
+GRID = ["afc.c=0.5,0.8,1.5", "disturbance=none,torque,harmonic", "timestep_s=0.001,0.002", "duration_s=0.3"]
 
 
 def test_local_dask_cluster_gives_the_local_executors_results(tmp_path):

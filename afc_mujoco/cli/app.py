@@ -171,7 +171,7 @@ def view(
 ) -> None:
     """Open a recording in rerun's viewer (the `rerun` command); never in CI or without a display."""
     command = viewer_command(path)
-    console.print(f"opening {command[1]} in {command[0]}")
+    console.print(f"opening {command[-1]} in {command[0]}")
     raise typer.Exit(code=subprocess.call(command))
 
 

@@ -48,6 +48,11 @@ class JointFriction(Disturbance):
 
 
 class _FrictionApplier(Applier):
+    def start(self) -> None:
+        # MuJoCo picks the solver's warm start by one cost over the whole batch, which couples the
+        # friction arms' constraint solves to the other arms: without it each arm's result is its solo one.
+        self.batch.model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_WARMSTART
+
     def freeze(self, arms: np.ndarray) -> None:
         dofs = self.batch.dofs[arms].ravel()
         self.batch.model.dof_frictionloss[dofs] = 0.0

@@ -127,5 +127,6 @@ def viewer_command(path: Path) -> list[str]:
     executable = beside or shutil.which("rerun")
     if executable is None:
         raise ViewerError("the `rerun` command is not installed (it comes with the rerun-sdk package)")
-    return [executable, str(file)]
+    # --new: always a viewer of its own, never a stream into one someone else runs on rerun's default port
+    return [executable, "--new", str(file)]
 

@@ -13,6 +13,7 @@ TOML file schema (every table optional; unknown tables or keys are errors):
     [grid]                      # or [[grid]] several times: the scenarios of each, in order
     controller = ["afc", "pd", "my_controller.py:MyController"]   # built-in names or references
     "afc.c" = "0.2:1.6:8"       # any parameter, values as in sweep.parameters
+    pd.kd = [2.5, 5.0]          # unquoted, a TOML dotted key: the same as "pd.kd"
 
     [figures]
     heatmap = ["afc.c", "timestep_s"]   # one heat map (or a list of such pairs)
@@ -182,8 +183,13 @@ def _grid_from_toml(table: Any, where: str) -> Grid:
     if not isinstance(table, dict):
         raise SweepError(f"{where}[grid] must be a table of parameters")
     axes = []
-    for key, raw in sorted(table.items(), key=lambda item: item[0] != "controller"):  # parts first: see module doc
+    keys: dict[str, str] = {}
+    for key, raw in sorted(_flat(table), key=lambda item: item[0] != "controller"):  # parts first: module doc
         parameter = _parameter(key, f"{where}[grid] ")
+        if parameter.name in keys:
+            raise SweepError(f"{where}[grid] parameter '{parameter.name}' given twice (as '{keys[parameter.name]}' "
+                             f"and '{key}')")
+        keys[parameter.name] = key
         try:
             values = unique(toml_values(parameter, raw))
             _check_values(parameter, values)
@@ -191,6 +197,17 @@ def _grid_from_toml(table: Any, where: str) -> Grid:
             raise SweepError(f"{where}[grid] {error}") from None
         axes.append((parameter.name, values))
     return Grid(tuple(axes))
+
+
+def _flat(table: dict[str, Any]) -> list[tuple[str, Any]]:
+    """A grid table's (key, value) pairs, TOML's dotted keys joined back: `afc.c = 1` (table afc, key c) is "afc.c"."""
+    flat: list[tuple[str, Any]] = []
+    for key, raw in table.items():
+        if isinstance(raw, dict) and "." not in key and ALIASES.get(key, key) not in parameters():
+            flat += [(f"{key}.{sub}", value) for sub, value in raw.items()]
+        else:
+            flat.append((key, raw))
+    return flat
 
 
 def load_spec_file(path: Path) -> SweepSpec:
