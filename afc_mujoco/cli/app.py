@@ -139,7 +139,7 @@ def bench(
 def run(
     controller: Annotated[str, typer.Option(
         "--controller", help="A registered controller (afc, pd, pid, ctc, tdc, dob, ...) or module:Class / "
-        "file.py:Class.")] = "afc",
+        "file.py:Class.")] = Scenario().controller_name,
     disturbance: Annotated[list[str] | None, typer.Option(
         "--disturbance", help="A disturbance kind to apply (or none); repeat for several.",
         show_default=False)] = None,
@@ -181,7 +181,7 @@ def report_command(
     to: Annotated[Path | None, typer.Option(
         "--to", help="Folder for the PNG figures and table.md [default: RESULTS/figures].")] = None,
 ) -> None:
-    """Draw the paper's figures (path and track error per disturbance, AFC vs PD) and table.md."""
+    """Draw the paper's figures (path and track error per disturbance, every controller of the run) and table.md."""
     for path in write_report(results, results / "figures" if to is None else to):
         console.print(f"wrote {path}")
 

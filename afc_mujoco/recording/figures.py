@@ -79,7 +79,8 @@ def write_report(results_dir: Path, out_dir: Path) -> list[Path]:
         group = [c for c in cases if c.column == column]
         draw_path(axes[0, i], group, inset=True, compact=True)
         draw_error(axes[1, i], group, compact=True)
-    title = ("AFC vs PD: end-point path (top) and track error (bottom) per disturbance" if len(columns) > 1
+    labels = " vs ".join(dict.fromkeys(_controller_label(c.controller) for c in cases))
+    title = (f"{labels}: end-point path (top) and track error (bottom) per disturbance" if len(columns) > 1
              else "End-point path (top) and track error (bottom)")
     fig.suptitle(title, wrap=True)
     written.append(_save(fig, out_dir / "overview.png"))
@@ -131,11 +132,15 @@ def _color(controller: str) -> tuple[float, float, float]:
     return (r / 255, g / 255, b / 255)
 
 
+def _controller_label(name: str) -> str:
+    """The controller's own label; its name for a user's controller this process has not loaded."""
+    return CONTROLLERS.get(name).label if name in CONTROLLERS.names() else name
+
+
 def _label(case: Case) -> str:
     mean = case.record["mean_error_m"]
     verdict = f"mean {mean * 1e3:.3f} mm" if mean is not None else f"unstable at {case.record['diverged_at_s']} s"
-    cls = CONTROLLERS.get(case.controller) if case.controller in CONTROLLERS.names() else None
-    return f"{cls.label if cls else case.controller} ({verdict})"
+    return f"{_controller_label(case.controller)} ({verdict})"
 
 
 def disturbance_title(record: dict[str, Any]) -> str:

@@ -109,7 +109,7 @@ def parameters() -> dict[str, Parameter]:
 
 def _table() -> dict[str, Parameter]:
     table = [
-        Parameter("controller", "part", "afc", "all", "", "the controller: a registered name or module:Class / "
+        Parameter("controller", "part", Scenario().controller_name, "all", "", "the controller: a registered name or module:Class / "
                   "file.py:Class", CONTROLLERS.names()),
         Parameter("disturbance", "part", "none", "all", "",
                   "disturbances acting together: none, or kinds joined by '+' (e.g. torque+spring)",
