@@ -42,8 +42,10 @@ class JointFriction(Disturbance):
 
     def joint_torque(self, kinematics: TwoLinkKinematics, q: np.ndarray, qd: np.ndarray,
                      time_s: np.ndarray) -> np.ndarray:
-        """−b q̇ − F_c sign(q̇): exact while a joint slides (MuJoCo's soft friction constraint smooths
-        the sign over a small speed around zero)."""
+        """−b q̇ − F_c sign(q̇), the textbook friction: what MuJoCo applies while a joint slides at more
+        than about 0.3 rad/s on the paper's path (to 1e-5 N m, tests). MuJoCo's Coulomb friction is a
+        soft constraint: near zero speed it gives less than F_c, and under hard braking it can even
+        act along q̇, so this curve is a guide in recordings, not the simulated force."""
         return -self.viscous_nm_s_per_rad * qd - self.coulomb_nm * np.sign(qd)
 
 

@@ -10,7 +10,7 @@ it is then stopped and reports no error metrics.
 - a joint speed exceeds MAX_JOINT_SPEED_RAD_S (the path itself needs under 1.5 rad/s);
 - a motor current exceeds MAX_CURRENT_A (a guard that keeps the numbers MuJoCo sees finite);
 - the end point is more than MAX_TRACK_ERROR_M (half the circle's radius) off the path: the arm
-  no longer follows it. An AFC whose inertia estimate is too large (c above about 1.2 here)
+  no longer follows it. An AFC whose inertia estimate is too large (c above about 0.95 at 1 ms here)
   chatters in bursts wherever the arm's pose makes its one-step-delayed loop unstable; the bursts
   throw the end point centimetres off the path before the pose changes and they die down, so this
   rule, not the speed rule, is what catches them.
