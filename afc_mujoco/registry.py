@@ -37,6 +37,7 @@ class Registry(Generic[T]):
         self.entry_point_group = entry_point_group
         self._base = base  # the class every part must subclass (a callable: the base module imports this one)
         self._parts: dict[str, type[T]] = {}
+        self._references: dict[str, None] = {}  # loaded references, in order (file paths resolved)
         self._entry_points_loaded = False
 
     def register(self, cls: type[T]) -> type[T]:
@@ -81,7 +82,15 @@ class Registry(Generic[T]):
         cls = getattr(module, attribute, None)
         if cls is None:
             raise PartError(f"{self.kind} reference '{reference}': {target} has no '{attribute}'")
-        return self.register(cls)
+        registered = self.register(cls)
+        where = str(Path(target).expanduser().resolve()) if target.endswith(".py") else target
+        self._references[f"{where}:{attribute}"] = None
+        return registered
+
+    def loaded_references(self) -> tuple[str, ...]:
+        """References loaded so far (`module:Class`, or `/resolved/file.py:Class`), in order: what another
+        process (e.g. a sweep's worker) loads to know the same parts and unpickle their parameters."""
+        return tuple(self._references)
 
     def _load_entry_points(self) -> None:
         if self._entry_points_loaded:

@@ -24,8 +24,9 @@ CASES = ",".join(("none", *DISTURBANCES.names()))
 @pytest.fixture(scope="module")
 def field_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """bench over every registered controller and disturbance, 0.3 s, with its recording."""
-    from afc_mujoco.cli.app import app
     from typer.testing import CliRunner
+
+    from afc_mujoco.cli.app import app
 
     out = tmp_path_factory.mktemp("field")
     result = CliRunner().invoke(app, ["bench", "--controllers", FIELD, "--disturbances", CASES, "--duration", "0.3",

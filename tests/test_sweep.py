@@ -9,21 +9,21 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from afc_mujoco.controllers import AFCGains
-from afc_mujoco.sweep.executors import Batch, LocalExecutor, plan_batches, run_batch
-from afc_mujoco.controllers.dynamics import DynamicsModel
 from afc_mujoco.arms.model import ArmVariant, build_batch
+from afc_mujoco.controllers import CONTROLLERS, AFCGains
+from afc_mujoco.controllers.dynamics import DynamicsModel
 from afc_mujoco.sim.scenario import INTEGRATORS, Scenario, SimulationSettings
 from afc_mujoco.sim.simulation import simulate
+from afc_mujoco.sweep.executors import Batch, LocalExecutor, plan_batches, run_batch
 from afc_mujoco.sweep.parameters import SweepError, parameters, scenarios_of
-from afc_mujoco.sweep.spec import build_spec, load_spec_file
 from afc_mujoco.sweep.run import METRICS, SweepInterrupted, run_sweep
+from afc_mujoco.sweep.spec import build_spec, load_spec_file
 
 SHORT = "duration_s=0.3"
 
@@ -109,7 +109,7 @@ def test_old_names_are_aliases_of_the_new_ones(tmp_path):
 
 @pytest.mark.parametrize(("param", "message"), [
     ("afc.cc=1", "--param: unknown parameter 'afc.cc' (did you mean 'afc.c'?)"),
-    ("afc.c", "--param needs NAME=VALUES (e.g. c=0.2:1.6:8), got 'afc.c'"),
+    ("afc.c", "--param needs NAME=VALUES (e.g. afc.c=0.2:1.6:8), got 'afc.c'"),
     ("afc.c=0.1:2", "parameter 'afc.c': bad range '0.1:2' (write start:stop:count, e.g. 0.2:1.6:8)"),
     ("afc.c=1:2:0", "parameter 'afc.c': range '1:2:0' needs a whole count from 1 to 100000, got 0"),
     ("afc.c=-1", "parameter 'afc.c': -1.0 is not allowed: afc.c must be a positive finite number, got -1.0"),
@@ -316,20 +316,48 @@ class Stiff(Controller):
 '''
 
 
-def test_a_controller_given_by_file_is_swept_with_its_own_parameters_on_worker_processes(tmp_path):
+WORKER_TIMEOUT_S = 120.0
+
+
+def _within(seconds, call):
+    """call() in a thread: its result, or a failure after `seconds` (a pool whose worker cannot unpickle a
+    batch loses it and waits for ever)."""
+    box = {}
+
+    def target():
+        try:
+            box["value"] = call()
+        except BaseException as error:  # re-raised in the test's thread
+            box["error"] = error
+
+    thread = threading.Thread(target=target, daemon=True)
+    thread.start()
+    thread.join(seconds)
+    assert not thread.is_alive(), f"no result within {seconds} s"
+    if "error" in box:
+        raise box["error"]
+    return box["value"]
+
+
+def test_a_controller_given_by_file_is_swept_with_its_own_parameters_on_worker_processes(tmp_path, monkeypatch):
     """A user's controller (file.py:Class) and its own `stiff.kp` reach the spawned workers: as PD would."""
+    # registered for this test only: every sweep's columns are the parameters of the parts registered
+    monkeypatch.setattr(CONTROLLERS, "_parts", dict(CONTROLLERS._parts))
+    monkeypatch.setattr(CONTROLLERS, "_references", dict(CONTROLLERS._references))
     path = tmp_path / "stiff_controller.py"
     path.write_text(USER_CONTROLLER)
     spec = build_spec(params=[f"controller={path}:Stiff", "stiff.kp=300,700", "stiff.kd=4", SHORT])
     assert [p["stiff.kp"] for p in spec.points()] == [300.0, 700.0]
     assert all(p["afc.c"] is None and p["pd.kp"] is None for p in spec.points())
-    outcome = run_sweep(spec, tmp_path / "out", executor=LocalExecutor(2), batch_size=1, draw=False)
+    outcome = _within(WORKER_TIMEOUT_S, lambda: run_sweep(spec, tmp_path / "out", executor=LocalExecutor(2),
+                                                          batch_size=1, draw=False))
     assert outcome.complete and outcome.batches_run == 2
     rows = json.loads((tmp_path / "out" / "results.json").read_text())["scenarios"]
     assert [r["sweep"]["stiff.kp"] for r in rows] == [300.0, 700.0]
     pd = [r.metrics.mean_error_m for r in simulate(scenarios_of(
         build_spec(params=["controller=pd", "pd.kp=300,700", "pd.kd=4", SHORT]).points()))]
     assert [r["mean_error_m"] for r in rows] == pd and pd[0] != pd[1]
+    assert f"{path.resolve()}:Stiff" in CONTROLLERS.loaded_references()
 
 
 # --- files --------------------------------------------------------------------------------------

@@ -11,8 +11,8 @@ pytest.importorskip("distributed", reason="the extra 'cluster' (dask[distributed
 
 from afc_mujoco.cli.app import main  # noqa: E402
 from afc_mujoco.sweep.executors import ClusterError, DaskExecutor, LocalExecutor  # noqa: E402
-from afc_mujoco.sweep.spec import build_spec  # noqa: E402
 from afc_mujoco.sweep.run import run_sweep  # noqa: E402
+from afc_mujoco.sweep.spec import build_spec  # noqa: E402
 
 GRID = ["afc.c=0.5,0.8,1.5", "disturbance=none,torque,harmonic", "timestep_s=0.001,0.002", "duration_s=0.3"]
 

@@ -25,6 +25,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
+from afc_mujoco.controllers import CONTROLLERS
+from afc_mujoco.disturbances import DISTURBANCES
 from afc_mujoco.errors import AfcMujocoError
 from afc_mujoco.sim.scenario import Scenario
 from afc_mujoco.sim.simulation import ScenarioResult, simulate
@@ -75,7 +77,7 @@ def plan_batches(scenarios: Sequence[Scenario], *, batch_size: int = DEFAULT_BAT
         if not splittable:
             break
         parts[max(splittable, key=part_cost)] += 1
-    batches = []
+    batches: list[Batch] = []
     for group, count in zip(members, parts, strict=True):
         size, extra = divmod(len(group), count)
         start = 0
@@ -110,16 +112,33 @@ class Executor(Protocol):
 # --- this machine ------------------------------------------------------------------------------
 
 _progress_queue: Any = None
+_load_error: str | None = None
 
 
-def _worker_start(progress_queue: Any) -> None:
-    """Pool worker set-up: Ctrl-C is the parent's to handle; progress goes back through a queue."""
-    global _progress_queue
+def loaded_parts() -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """References of the user's controllers and disturbances loaded in this process (a worker loads them too)."""
+    return CONTROLLERS.loaded_references(), DISTURBANCES.loaded_references()
+
+
+def _worker_start(progress_queue: Any, parts: tuple[tuple[str, ...], tuple[str, ...]] = ((), ())) -> None:
+    """Pool worker set-up: Ctrl-C is the parent's to handle; progress goes back through a queue; the
+    user's parts are loaded first, so that batches naming them can be unpickled."""
+    global _progress_queue, _load_error
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _progress_queue = progress_queue
+    try:
+        controllers, disturbances = parts
+        for reference in controllers:
+            CONTROLLERS.load(reference)
+        for reference in disturbances:
+            DISTURBANCES.load(reference)
+    except AfcMujocoError as error:  # reported by the first batch: a failing initializer would hang the pool
+        _load_error = str(error)
 
 
 def _worker_run(batch: Batch) -> list[ScenarioResult]:
+    if _load_error is not None:
+        raise AfcMujocoError(f"a sweep worker cannot load a part: {_load_error}")
     return run_batch(batch, progress=_progress_queue.put if _progress_queue is not None else None)
 
 
@@ -143,7 +162,7 @@ class LocalExecutor:
         context = multiprocessing.get_context("spawn")  # no fork of a process with threads
         progress_queue = context.Queue()
         pool = context.Pool(min(self.workers, len(ordered)), initializer=_worker_start,
-                            initargs=(progress_queue,))
+                            initargs=(progress_queue, loaded_parts()))
         try:
             pending = [(pool.apply_async(_worker_run, (batch,)), batch) for batch in ordered]
             while pending:

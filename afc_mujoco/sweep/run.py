@@ -91,15 +91,14 @@ class Plan:
 
 
 def _points(stored: list[dict[str, Any]]) -> list[Point]:
-    """Points of a plan.json, over the parameters of today's parts (a user's controllers loaded first)."""
+    """Points of a plan.json as it stored them (a user's controllers loaded first, so that they build)."""
     try:
         for point in stored:
             if point.get("controller") is not None:
                 controller_part(str(point["controller"]))
     except AfcMujocoError as error:
         raise SweepError(f"plan.json names a controller that cannot be loaded: {error}") from None
-    names = parameters()
-    return [{name: point.get(name) for name in names} for point in stored]
+    return [dict(point) for point in stored]
 
 
 class RunFolder:

@@ -126,7 +126,7 @@ def _parameter(name: str, where: str) -> Parameter:
     name = ALIASES.get(name, name)
     if name in table:
         return table[name]
-    close = difflib.get_close_matches(name, list(table), n=1)
+    close = difflib.get_close_matches(name, [*table, *ALIASES], n=1)
     hint = f" (did you mean '{close[0]}'?)" if close else " (see --list-parameters)"
     raise SweepError(f"{where}unknown parameter '{name}'{hint}")
 
@@ -152,7 +152,7 @@ def parse_param_option(text: str) -> tuple[str, tuple[Value, ...]]:
     """One `--param NAME=VALUES` option: (name, values)."""
     name, sep, values = text.partition("=")
     if not sep:
-        raise SweepError(f"--param needs NAME=VALUES (e.g. c=0.2:1.6:8), got '{text}'")
+        raise SweepError(f"--param needs NAME=VALUES (e.g. afc.c=0.2:1.6:8), got '{text}'")
     parameter = _parameter(name.strip(), "--param: ")
     parsed = unique(parse_text(parameter, values))
     _check_values(parameter, parsed)
