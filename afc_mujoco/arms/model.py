@@ -49,6 +49,13 @@ class ArmEdit(Protocol):
     def edit_arm(self, arm: mujoco.MjSpec) -> None: ...
 
 
+@functools.cache
+def nominal_motor_gear() -> np.ndarray:
+    """Kt of each joint's motor as the MJCF file gives it (joints,) [N m/A]: what a controller assumes."""
+    model = load_arm_model()
+    return np.array([model.actuator(joint).gear[0] for joint in JOINTS])
+
+
 @dataclass(frozen=True, kw_only=True)
 class ArmVariant:
     """What may differ between the arms of one batch.

@@ -102,6 +102,14 @@ class Controller(ABC):
     def currents(self, m: Measurement, ref: ReferenceSample) -> np.ndarray:
         """Motor currents (n, joints) [A] for this instant (may be a buffer the controller reuses)."""
 
+    def commanded(self, current: np.ndarray) -> None:
+        """The current (n, joints) [A] the drive applies after its limit, when it has one (default: ignored).
+
+        Controllers whose law uses their own last command, or an integrator, override it so that a
+        saturated drive does not make them wind up.
+        """
+        return None
+
     @classmethod
     def group(cls, params: Parameters) -> Hashable:
         """Arms whose parameters give the same group share one controller object (default: the model source)."""

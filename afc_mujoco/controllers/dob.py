@@ -94,4 +94,8 @@ class DOBController(Controller):
         np.divide(self.torque, self.kt, out=self.current)
         return self.current
 
+    def commanded(self, current: np.ndarray) -> None:
+        """τ_{k−1} of the next instant is what the saturated drive applied, not what was asked."""
+        np.multiply(current, self.kt, out=self.torque)
+
 

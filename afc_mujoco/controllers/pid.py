@@ -80,12 +80,19 @@ class PIDController(Controller):
         self.kp, self.ki, self.kd = pid_gains(self.per_joint("bandwidth_rad_s"), inertia)
         self.integral_bound = self.per_joint("integral_limit_nm") / self.ki  # [rad s]
         self.integral = np.zeros_like(self.kp)
+        self.integral_before = np.zeros_like(self.kp)  # the integral before this instant's step
         self.kt, self.h = context.kt, context.timestep_s
         self.current, self.scratch = np.zeros_like(self.kp), np.zeros_like(self.kp)
 
     def currents(self, m: Measurement, ref: ReferenceSample) -> np.ndarray:
         """I = τ / Kt (n, joints) [A]."""
+        np.copyto(self.integral_before, self.integral)
         pid_torque(m.q, m.qd, ref.q, ref.qd, self.kp, self.ki, self.kd, self.integral, self.integral_bound,
                    self.h, self.current, self.scratch)
         self.current /= self.kt
         return self.current
+
+    def commanded(self, current: np.ndarray) -> None:
+        """Anti-windup at a saturated drive (conditional integration): where the drive cut the command,
+        this instant's integration is undone."""
+        np.copyto(self.integral, self.integral_before, where=current != self.current)

@@ -80,3 +80,7 @@ class TDCController(Controller):
                    self.signals["inertia_estimate_kgm2"], self.signals["disturbance_estimate_nm"], self.scratch)
         np.divide(self.torque, self.kt, out=self.current)
         return self.current
+
+    def commanded(self, current: np.ndarray) -> None:
+        """τ_{k−1} of the next instant is what the saturated drive applied, not what was asked."""
+        np.multiply(current, self.kt, out=self.torque)

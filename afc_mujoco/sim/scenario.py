@@ -20,6 +20,7 @@ from afc_mujoco.controllers.afc import AFCGains
 from afc_mujoco.disturbances import DISTURBANCES, Disturbance
 from afc_mujoco.errors import AfcMujocoError
 from afc_mujoco.parameters import Parameters, param
+from afc_mujoco.sensors.settings import ActuatorSettings, SensorSettings
 
 INTEGRATORS: dict[str, mujoco.mjtIntegrator] = {
     "euler": mujoco.mjtIntegrator.mjINT_EULER,
@@ -41,6 +42,9 @@ class SimulationSettings(Parameters):
     timestep_s: float = param(0.001, unit="s", low=0.0, low_open=True, help="simulation and control step")
     integrator: str = param("rk4", choices=tuple(INTEGRATORS), help="MuJoCo integrator")
     duration_s: float = param(10.0, unit="s", low=0.0, low_open=True, help="simulated time")
+    control_substeps: int = param(1, unit="steps", low=1, high=100_000,
+                                  help="physics steps per control period: the controller runs every "
+                                       "control_substeps × timestep_s and its current is held in between")
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -49,8 +53,13 @@ class SimulationSettings(Parameters):
 
     @property
     def n_steps(self) -> int:
-        """Number of steps: round(duration / timestep)."""
+        """Number of physics steps: round(duration / timestep)."""
         return int(round(self.duration_s / self.timestep_s))
+
+    @property
+    def control_period_s(self) -> float:
+        """The controller's sampling period [s]."""
+        return self.control_substeps * self.timestep_s
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -63,6 +72,8 @@ class Scenario:
     simulation: SimulationSettings = field(default_factory=SimulationSettings)
     path: CirclePath = field(default_factory=CirclePath)
     payload_mass_kg: float | None = None
+    sensors: SensorSettings = field(default_factory=SensorSettings)
+    actuator: ActuatorSettings = field(default_factory=ActuatorSettings)
 
     def __post_init__(self) -> None:
         cls = CONTROLLERS.get(self.controller.part) if isinstance(self.controller, Parameters) else None
@@ -78,6 +89,18 @@ class Scenario:
         kinds = [d.name for d in self.disturbances]
         if len(set(kinds)) != len(kinds):
             raise ScenarioError("each disturbance kind may be given once per scenario")
+        nyquist = 0.5 / self.simulation.control_period_s
+        for name, cutoff in self.sensors.cutoffs_hz().items():
+            if cutoff >= nyquist:
+                raise ScenarioError(f"sensors.{name} must be below the Nyquist rate {nyquist:g} Hz of the control "
+                                    f"period, got {cutoff:g}")
+        control_periods = self.simulation.n_steps // self.simulation.control_substeps
+        if self.sensors.delay_periods >= control_periods:
+            raise ScenarioError(f"sensors.delay_periods must be shorter than the run ({control_periods} control "
+                                f"periods), got {self.sensors.delay_periods}")
+        if self.actuator.delay_s >= self.simulation.duration_s:
+            raise ScenarioError(f"actuator.delay_s must be shorter than the run ({self.simulation.duration_s:g} s), "
+                                f"got {self.actuator.delay_s:g}")
 
     @property
     def controller_name(self) -> str:
@@ -109,5 +132,7 @@ class Scenario:
             "path": {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self.path).items()},
             "payload_mass_kg": self.payload_mass_kg if self.payload_mass_kg is not None
             else nominal_payload_mass_kg(),
+            "sensors": self.sensors.values(),
+            "actuator": self.actuator.values(),
         }
 

@@ -24,11 +24,12 @@ import mujoco
 import numpy as np
 
 from afc_mujoco.arms.kinematics import TwoLinkKinematics
-from afc_mujoco.arms.model import ArmVariant, BatchModel, build_batch
+from afc_mujoco.arms.model import ArmVariant, BatchModel, build_batch, nominal_motor_gear
 from afc_mujoco.arms.path import JointReference, joint_reference
 from afc_mujoco.controllers import Controller, ControllerContext, Measurement, ReferenceSample
 from afc_mujoco.controllers.dynamics import DynamicsModel
 from afc_mujoco.disturbances import DisturbanceSet
+from afc_mujoco.sensors.chain import SensorChain
 from afc_mujoco.sim.metrics import (
     MAX_CURRENT_A,
     MAX_JOINT_SPEED_RAD_S,
@@ -123,8 +124,9 @@ class BatchRun:
             scenarios = list(members)
             arms = slice(start, start + len(scenarios))
             context = ControllerContext(
-                n_arms=len(scenarios), n_joints=self.batch.n_joints, timestep_s=self.settings.timestep_s,
-                kt=self.batch.motor_gear[arms], reference=self.reference,
+                n_arms=len(scenarios), n_joints=self.batch.n_joints, timestep_s=self.settings.control_period_s,
+                kt=np.broadcast_to(nominal_motor_gear(), (len(scenarios), self.batch.n_joints)).copy(),
+                reference=self.reference,
                 dynamics=functools.partial(self._dynamics_model, arms))
             controller = scenarios[0].controller_class([s.controller for s in scenarios], context)
             groups.append((arms, controller))
@@ -240,10 +242,25 @@ class _Kernel:
         disturbances.start()
         mujoco.mj_forward(model, data)
 
-        qdd_measured, torque_measured = np.zeros((n, nj)), np.zeros((n, nj))
-        # The measurement of each controller: views of the buffers the loop refills in place.
-        measured = [(arms, controller, Measurement(q[arms], qd[arms], qdd_measured[arms], torque_measured[arms]))
-                    for arms, controller in run.controllers]
+        qdd_measured, torque_measured = np.zeros((n, nj)), np.zeros((n, nj))  # true Δq̇/T, the torque sensor
+        substeps, period = run.settings.control_substeps, run.settings.control_period_s
+        # What the controllers see: the true signals (ideal sensors), or the chain's measurement.
+        # Either way, views of buffers the loop refills in place.
+        ideal = all(s.sensors.ideal for s in run.scenarios)
+        chain = None if ideal else SensorChain([s.sensors for s in run.scenarios], nj, period, q.copy(), qd.copy())
+        seen = (q, qd, qdd_measured, torque_measured) if chain is None else (chain.q, chain.qd, chain.qdd, chain.torque)
+        measured = [(arms, controller, Measurement(*(x[arms] for x in seen))) for arms, controller in run.controllers]
+        self.chain = chain
+        limits = np.array([[s.actuator.current_limit_a or np.inf] for s in run.scenarios])  # (n, 1) [A]
+        limited = bool(np.isfinite(limits).any())
+        commanded = [(arms, controller) for arms, controller in run.controllers if limited]
+        # The current loop's lag, exact for a command held over each physics step: I ← I + β (I_cmd − I).
+        lags = np.array([s.actuator.current_lag_s for s in run.scenarios])
+        lagged = bool((lags > 0).any())
+        beta = np.where(lags > 0, -np.expm1(-h / np.where(lags > 0, lags, 1.0)), 1.0)[:, None]  # (n, 1)
+        no_lag = (lags == 0)[:, None]
+        command = np.zeros((n, nj)) if lagged else ctrl  # what the controllers ask for [A]
+        lag_step = np.zeros((n, nj))
         last_qd, last_q = qd.copy(), q.copy()
         self.q, self.qd, self.ctrl, self.torque_measured = q, qd, ctrl, torque_measured
         self.frozen = frozen = np.zeros(n, dtype=bool)
@@ -266,18 +283,31 @@ class _Kernel:
             q[arms] = np.where(np.isfinite(last_q[arms]), last_q[arms], 0.0)
             qd[arms] = 0.0
             ctrl[arms] = 0.0
+            command[arms] = 0.0
             disturbances.freeze(arms)
 
         def step(k: int) -> bool:
-            sample = ReferenceSample(ref.q[k], ref.qd[k], ref.qdd[k])
-            for arms, controller, measurement in measured:
-                ctrl[arms] = controller.currents(measurement, sample)
-            if any_frozen:
-                ctrl[frozen] = 0.0
-            if not (_max(ctrl, None) <= MAX_CURRENT_A and _min(ctrl, None) >= -MAX_CURRENT_A):  # NaN fails
-                bad = diverged_current(ctrl) & ~frozen
-                if bad.any():
-                    freeze(bad, k)
+            if k % substeps == 0:  # a control instant: the controllers run, their current is held
+                if chain is not None:
+                    chain.measure(k // substeps, q, qd, torque_measured)
+                sample = ReferenceSample(ref.q[k], ref.qd[k], ref.qdd[k])
+                for arms, controller, measurement in measured:
+                    command[arms] = controller.currents(measurement, sample)
+                if limited:  # the drive saturates, and tells each controller what it applies
+                    np.clip(command, -limits, limits, out=command)
+                    for arms, controller in commanded:
+                        controller.commanded(command[arms])
+                if any_frozen:
+                    command[frozen] = 0.0
+                if not (_max(command, None) <= MAX_CURRENT_A and _min(command, None) >= -MAX_CURRENT_A):  # NaN fails
+                    bad = diverged_current(command) & ~frozen
+                    if bad.any():
+                        freeze(bad, k)
+            if lagged:
+                np.subtract(command, ctrl, out=lag_step)
+                np.multiply(lag_step, beta, out=lag_step)
+                np.add(ctrl, lag_step, out=ctrl)
+                np.copyto(ctrl, command, where=no_lag)
             np.maximum(current_high, ctrl, out=current_high)
             np.minimum(current_low, ctrl, out=current_low)
             for applier in per_step:
@@ -285,10 +315,11 @@ class _Kernel:
             np.copyto(last_q, q)
             mujoco.mj_step(model, data)
 
-            np.subtract(qd, last_qd, out=qdd_measured)
-            np.divide(qdd_measured, h, out=qdd_measured)
-            np.copyto(last_qd, qd)
-            np.copyto(torque_measured, sensor_torque)
+            if (k + 1) % substeps == 0:  # a control period ends: what the next instant measures
+                np.subtract(qd, last_qd, out=qdd_measured)
+                np.divide(qdd_measured, period, out=qdd_measured)
+                np.copyto(last_qd, qd)
+                np.copyto(torque_measured, sensor_torque)
             error = tracking(q, ref_end_point[k + 1], errors.row())
             if any_frozen:
                 error[frozen] = 0.0
@@ -375,4 +406,5 @@ class _Progress:
 
 
 def _variant(scenario: Scenario) -> ArmVariant:
-    return ArmVariant(payload_mass_kg=scenario.payload_mass_kg, edits=scenario.disturbances)
+    drive = () if scenario.actuator.ideal else (scenario.actuator,)
+    return ArmVariant(payload_mass_kg=scenario.payload_mass_kg, edits=(*scenario.disturbances, *drive))

@@ -46,6 +46,7 @@ from afc_mujoco.controllers import CONTROLLERS
 from afc_mujoco.disturbances import DISTURBANCES
 from afc_mujoco.errors import AfcMujocoError
 from afc_mujoco.parameters import ParameterInfo, parameters_of
+from afc_mujoco.sensors.settings import PRESETS, ActuatorSettings, SensorSettings
 from afc_mujoco.sim.scenario import Scenario, SimulationSettings
 
 
@@ -117,6 +118,10 @@ def _table() -> dict[str, Parameter]:
         *(_of(info, "all", "", info.name) for info in parameters_of(SimulationSettings)),
         Parameter("payload_mass_kg", "float", nominal_payload_mass_kg(), "all", "",
                   "payload at the end point of the simulated arm [kg] (the MJCF's by default)"),
+        Parameter("sensors", "choice", "ideal", "all", "", "a preset of the sensors.* and actuator.* settings; "
+                  "those given as well replace the preset's", tuple(PRESETS)),
+        *(_of(info, "all", "", f"sensors.{info.name}") for info in parameters_of(SensorSettings)),
+        *(_of(info, "all", "", f"actuator.{info.name}") for info in parameters_of(ActuatorSettings)),
     ]
     for cls in CONTROLLERS:
         table += [_of(info, "controller", cls.name, f"{cls.name}.{info.name}") for info in parameters_of(cls.parameters)]
@@ -168,8 +173,22 @@ def build_scenario(point: Point) -> Scenario:
     for name in kinds:
         kind = DISTURBANCES.get(name)
         disturbances.append(kind(**{f.name: _typed(p[f"{name}.{f.name}"]) for f in dataclasses.fields(kind)}))
+    sensors = SensorSettings(**{f.name: p[f"sensors.{f.name}"] for f in dataclasses.fields(SensorSettings)})
+    actuator = ActuatorSettings(**{f.name: p[f"actuator.{f.name}"] for f in dataclasses.fields(ActuatorSettings)})
     return Scenario(controller=gains, disturbances=tuple(disturbances), simulation=simulation,
-                    payload_mass_kg=p["payload_mass_kg"])
+                    payload_mass_kg=p["payload_mass_kg"], sensors=sensors, actuator=actuator)
+
+
+def expand_preset(point: Point) -> Point:
+    """The point with its `sensors` preset's values for every sensors.* / actuator.* it does not set."""
+    if "sensors" not in point:
+        return point
+    sensors, actuator = PRESETS[str(point["sensors"])]
+    expanded = dict(point)
+    for prefix, settings in (("sensors", sensors), ("actuator", actuator)):
+        for name, value in settings.values().items():
+            expanded.setdefault(f"{prefix}.{name}", value)
+    return expanded
 
 
 def _typed(value: Any) -> Any:

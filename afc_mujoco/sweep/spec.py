@@ -43,6 +43,7 @@ from afc_mujoco.sweep.parameters import (
     SweepError,
     Value,
     build_scenario,
+    expand_preset,
     normalise,
     parameters,
     parse_text,
@@ -95,7 +96,7 @@ class SweepSpec:
             names = [name for name, _ in grid.axes]
             used: set[str] = set()
             for combination in itertools.product(*(values for _, values in grid.axes)):
-                point = dict(zip(names, combination, strict=True))
+                point = expand_preset(dict(zip(names, combination, strict=True)))
                 normalised = normalise(point)
                 used.update(n for n in names if normalised[n] is not None)
                 seen.setdefault(json.dumps(normalised), normalised)

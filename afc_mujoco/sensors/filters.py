@@ -1,0 +1,69 @@
+"""Discrete filters of the measurement chain, vectorised over the arms of a batch (one row per arm).
+
+Each is a law on arrays with its state in preallocated buffers: no Python objects per step.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def lowpass_gain(cutoff_hz: np.ndarray, period_s: float) -> np.ndarray:
+    """α = 1 − exp(−2π f_c T) of a first-order section y ← y + α (x − y) (exact for a held input)."""
+    return -np.expm1(-2.0 * math.pi * cutoff_hz * period_s)
+
+
+class LowpassCascade:
+    """`order` first-order sections in series, per arm (n, joints); arms of lower order pass through."""
+
+    def __init__(self, gains: np.ndarray, orders: np.ndarray, n_joints: int) -> None:
+        """gains: (n,) α of each arm; orders: (n,) number of sections of each arm (0: none)."""
+        depth = int(orders.max(initial=0))
+        self.alpha = np.ones((depth, len(gains), 1))  # (sections, n, 1): α = 1 passes the input through
+        for section in range(depth):
+            self.alpha[section, orders > section, 0] = gains[orders > section]
+        self.state = np.zeros((depth, len(gains), n_joints))
+        self.scratch = np.zeros((len(gains), n_joints))
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        """Filter one sample x (n, joints) in place and return it."""
+        for section in range(len(self.state)):
+            y = self.state[section]
+            np.subtract(x, y, out=self.scratch)
+            self.scratch *= self.alpha[section]
+            y += self.scratch
+            np.copyto(x, y)
+        return x
+
+
+def observer_gains(bandwidth_hz: np.ndarray, period_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(α, β, γ) of the critically damped α-β-γ filter (fading memory θ = exp(−2π f T)), each (n,).
+
+    α = 1 − θ³, β = 1.5 (1 − θ)² (1 + θ), γ = 0.5 (1 − θ)³ (Brookner, *Tracking and Kalman
+    Filtering Made Easy*, 1998, ch. 1: the critically damped g-h-k filter).
+    """
+    theta = np.exp(-2.0 * math.pi * bandwidth_hz * period_s)
+    return 1.0 - theta**3, 1.5 * (1.0 - theta) ** 2 * (1.0 + theta), 0.5 * (1.0 - theta) ** 3
+
+
+class AlphaBetaGamma:
+    """The α-β-γ observer on a measured angle: estimates of angle, velocity and acceleration (n, joints)."""
+
+    def __init__(self, bandwidth_hz: np.ndarray, period_s: float, q0: np.ndarray, qd0: np.ndarray) -> None:
+        alpha, beta, gamma = observer_gains(bandwidth_hz, period_s)
+        self.alpha, self.beta, self.gamma = alpha[:, None], (beta / period_s)[:, None], (2.0 * gamma / period_s**2)[:, None]
+        self.period = period_s
+        self.q, self.qd, self.qdd = q0.copy(), qd0.copy(), np.zeros_like(q0)
+        self.residual = np.zeros_like(q0)
+
+    def __call__(self, z: np.ndarray) -> None:
+        """Update with the measured angle z (n, joints) [rad]: predict over one period, then correct."""
+        t = self.period
+        self.q += t * self.qd + 0.5 * t * t * self.qdd
+        self.qd += t * self.qdd
+        np.subtract(z, self.q, out=self.residual)
+        self.q += self.alpha * self.residual
+        self.qd += self.beta * self.residual
+        self.qdd += self.gamma * self.residual
