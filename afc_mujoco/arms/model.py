@@ -91,9 +91,13 @@ class BatchModel:
 
 
 def build_batch(
-    variants: list[ArmVariant], *, timestep_s: float, integrator: mujoco.mjtIntegrator
+    variants: list[ArmVariant], *, timestep_s: float, integrator: mujoco.mjtIntegrator,
+    gravity_m_s2: tuple[float, ...] | None = None,
 ) -> BatchModel:
-    """Compile one MuJoCo model holding one arm per variant, prefixed `arm{i}/`."""
+    """Compile one MuJoCo model holding one arm per variant, prefixed `arm{i}/`.
+
+    gravity_m_s2: the world's gravity (x, y, z) [m/s^2]; None keeps the MJCF's.
+    """
     if not variants:
         raise ValueError("a batch needs at least one arm")
     path = str(arm_model_path())
@@ -107,9 +111,12 @@ def build_batch(
         batch.delete(element)
     batch.option.timestep = timestep_s
     batch.option.integrator = integrator
+    if gravity_m_s2 is not None:
+        batch.option.gravity = list(gravity_m_s2)
     for i, variant in enumerate(variants):
         arm = mujoco.MjSpec.from_file(path)
         arm.option.timestep, arm.option.integrator = timestep_s, integrator  # no attach conflict
+        arm.option.gravity = batch.option.gravity
         if variant.payload_mass_kg is not None:
             arm.body("payload").mass = variant.payload_mass_kg
         for edit in variant.edits:

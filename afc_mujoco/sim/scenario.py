@@ -42,6 +42,9 @@ class SimulationSettings(Parameters):
     timestep_s: float = param(0.001, unit="s", low=0.0, low_open=True, help="simulation and control step")
     integrator: str = param("rk4", choices=tuple(INTEGRATORS), help="MuJoCo integrator")
     duration_s: float = param(10.0, unit="s", low=0.0, low_open=True, help="simulated time")
+    gravity_m_s2: tuple[float, ...] = param((0.0, 0.0, -9.81), unit="m/s^2", low=-1e3, high=1e3, length=3,
+                                            help="the world's gravity (x, y, z); the arm moves in the x-y plane, "
+                                                 "so the default acts on no joint (the paper's horizontal arm)")
     control_substeps: int = param(1, unit="steps", low=1, high=100_000,
                                   help="physics steps per control period: the controller runs every "
                                        "control_substeps × timestep_s and its current is held in between")

@@ -107,6 +107,7 @@ class BatchRun:
             [_variant(s) for s in self.scenarios],
             timestep_s=settings.timestep_s,
             integrator=INTEGRATORS[settings.integrator],
+            gravity_m_s2=settings.gravity_m_s2,
         )
         self.kinematics = TwoLinkKinematics.from_model(self.batch.model, "arm0/")
         n_steps = settings.n_steps
@@ -148,6 +149,7 @@ class BatchRun:
                 [ArmVariant() for _ in self.scenarios],
                 timestep_s=self.settings.timestep_s,
                 integrator=INTEGRATORS[self.settings.integrator],
+                gravity_m_s2=self.settings.gravity_m_s2,
             )
         return self._nominal
 
