@@ -21,6 +21,7 @@ from afc_mujoco.paper.table import DISTURBANCE_CASES
 from afc_mujoco.recording import RECORDING_FILE, StreamedRecording, viewer_command
 from afc_mujoco.recording.figures import write_report
 from afc_mujoco.results import prepare_output_dir
+from afc_mujoco.sensors.settings import PRESETS
 from afc_mujoco.sim.scenario import INTEGRATORS, Scenario, SimulationSettings
 from afc_mujoco.sim.simulation import simulate
 from afc_mujoco.sweep.cli import sweep as sweep_command
@@ -66,8 +67,14 @@ CheckOption = Annotated[bool, typer.Option(
     "--check", help="Exit 1 unless the paper's qualitative claims hold.")]
 
 
-def _settings_params(timestep: float, integrator: Integrator, duration: float) -> list[str]:
-    return [f"timestep_s={timestep!r}", f"integrator={integrator.value}", f"duration_s={duration!r}"]
+SensorsOption = Annotated[str, typer.Option(
+    "--sensors", help=f"Sensor and drive preset: {', '.join(PRESETS)} (settings in README, 'Does AFC survive real "
+    "sensors?'); -p sensors.X=... / actuator.X=... replace single settings.")]
+
+
+def _settings_params(timestep: float, integrator: Integrator, duration: float, sensors: str) -> list[str]:
+    return [f"timestep_s={timestep!r}", f"integrator={integrator.value}", f"duration_s={duration!r}",
+            f"sensors={sensors}"]
 
 
 def _simulate_and_write(scenarios: list[Scenario], out: Path, command: str, *, record: bool,
@@ -117,6 +124,7 @@ def bench(
         "--disturbances", help="Disturbance cases, comma-separated: none, a kind (torque, spring, harmonic, "
         "friction, payload, ...) or kinds joined by '+'.")] = ",".join(DISTURBANCE_CASES),
     param: ParamOption = None,
+    sensors: SensorsOption = "ideal",
     timestep: TimestepOption = _SIM.timestep_s,
     integrator: IntegratorOption = Integrator(_SIM.integrator),  # type: ignore[call-arg]
     duration: DurationOption = _SIM.duration_s,
@@ -126,7 +134,7 @@ def bench(
 ) -> None:
     """Run every controller under every disturbance case as one batch (default: the paper's eight cases)."""
     scenarios = field_scenarios(controllers, disturbances, [*(param or []), *_settings_params(
-        timestep, integrator, duration)])
+        timestep, integrator, duration, sensors)])
     out = prepare_output_dir(out)
     report = _simulate_and_write(scenarios, out, "bench", record=record, claims=True)
     holds = _print_report(report, claims=True)
@@ -144,6 +152,7 @@ def run(
         "--disturbance", help="A disturbance kind to apply (or none); repeat for several.",
         show_default=False)] = None,
     param: ParamOption = None,
+    sensors: SensorsOption = "ideal",
     timestep: TimestepOption = _SIM.timestep_s,
     integrator: IntegratorOption = Integrator(_SIM.integrator),  # type: ignore[call-arg]
     duration: DurationOption = _SIM.duration_s,
@@ -155,7 +164,8 @@ def run(
     case = "+".join(kinds) or "none"
     if len(disturbance or []) > len(kinds) and kinds:
         raise SweepError("--disturbance none cannot be combined with other disturbances")
-    scenarios = field_scenarios(controller, case, [*(param or []), *_settings_params(timestep, integrator, duration)])
+    scenarios = field_scenarios(controller, case, [*(param or []), *_settings_params(timestep, integrator, duration,
+                                                                                     sensors)])
     if len(scenarios) != 1:
         raise SweepError(f"run takes one value per parameter, which gives {len(scenarios)} scenarios: use sweep")
     (scenario,) = scenarios
