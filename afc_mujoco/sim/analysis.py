@@ -12,9 +12,17 @@ It is stable at that pose while the spectral radius of the 6x6 map is below 1. W
 gains set to zero only the inner loop u_k = (I − c·diag(H)·H⁻¹)·u_{k−1} is left, stable while
 c < 2/λmax(diag(H)·H⁻¹): the one-step-delay bound. The outer loop (Kd·h = 0.5 at the paper's
 gains and 1 ms) lowers the limit further; `critical_c` finds it.
+
+With sensors (`LoopSensors`: a measurement delay of d control periods, first-order low-pass
+sections on the acceleration and on the torque channel, velocity from differenced angles) the
+loop is still linear; `afc_loop_map` builds its map by applying one period of the linear loop,
+written here independently of the simulation's sensor chain, to each unit state.
 """
 
 from __future__ import annotations
+
+import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -61,19 +69,76 @@ def afc_loop_matrix(h: np.ndarray, gains: AFCGains, timestep_s: float) -> np.nda
     return np.vstack([error, rate, control])
 
 
-def spectral_radius(h: np.ndarray, gains: AFCGains, timestep_s: float) -> float:
+@dataclass(frozen=True)
+class LoopSensors:
+    """The linear parts of the measurement chain, as `SensorSettings` sets them (noise, bias and
+    quantisation are not linear and left out): delay [control periods], low-pass sections and
+    cutoffs [Hz] of the acceleration and torque channels, and velocity from differenced angles."""
+
+    delay_periods: int = 0
+    acceleration_sections: int = 0
+    acceleration_cutoff_hz: float = 100.0
+    torque_sections: int = 0
+    torque_cutoff_hz: float = 200.0
+    differenced_velocity: bool = False
+
+
+def afc_loop_map(h: np.ndarray, gains: AFCGains, period_s: float, sensors: LoopSensors) -> np.ndarray:
+    """The map of the linearised AFC loop with sensors, at inertia h (2, 2), over one control period.
+
+    State (deviations from the frozen pose, each a 2-vector): x, ẋ, u_{k−1}, x_{k−1}, the measured
+    velocity of the last instant, the acceleration and torque filters' sections, and the d
+    delayed measurements (angle, velocity, acceleration, torque).
+    """
+    na, nt, d = sensors.acceleration_sections, sensors.torque_sections, sensors.delay_periods
+    blocks = 5 + na + nt + 4 * d
+    inertia = gains.c * np.diag(np.diag(h))
+    h_inv = np.linalg.inv(h)
+    alpha_a = -math.expm1(-2 * math.pi * sensors.acceleration_cutoff_hz * period_s)
+    alpha_t = -math.expm1(-2 * math.pi * sensors.torque_cutoff_hz * period_s)
+    t = period_s
+
+    def step(z: np.ndarray) -> np.ndarray:
+        part = z.reshape(blocks, 2)
+        x, v, u_prev, x_prev, vm_prev = part[:5]
+        fa, ft, delayed = part[5:5 + na], part[5 + na:5 + na + nt], part[5 + na + nt:].reshape(d, 4, 2)
+        vm = (x - x_prev) / t if sensors.differenced_velocity else v
+        a = (vm - vm_prev) / t if sensors.differenced_velocity else h_inv @ u_prev
+        fa_next, ft_next = fa.copy(), ft.copy()
+        for i in range(na):
+            fa_next[i] = fa_next[i] + alpha_a * (a - fa_next[i])
+            a = fa_next[i]
+        torque = u_prev
+        for i in range(nt):
+            ft_next[i] = ft_next[i] + alpha_t * (torque - ft_next[i])
+            torque = ft_next[i]
+        now = np.stack([x, vm, a, torque])
+        used = delayed[d - 1] if d else now
+        u = -gains.kp * inertia @ used[0] - gains.kd * inertia @ used[1] + gains.kc * (used[3] - inertia @ used[2])
+        shifted = np.concatenate([now[None], delayed[:-1]]) if d else delayed
+        nxt = [x + t * v + t * t / 2 * h_inv @ u, v + t * h_inv @ u, u, x, vm]
+        return np.concatenate([np.concatenate(nxt), fa_next.ravel(), ft_next.ravel(), shifted.ravel()])
+
+    size = 2 * blocks
+    return np.column_stack([step(unit) for unit in np.eye(size)])
+
+
+def spectral_radius(h: np.ndarray, gains: AFCGains, timestep_s: float, sensors: LoopSensors | None = None) -> float:
     """Largest |eigenvalue| of the loop map at inertia h: below 1 means stable at that pose."""
-    return float(np.max(np.abs(np.linalg.eigvals(afc_loop_matrix(h, gains, timestep_s)))))
+    loop = afc_loop_matrix(h, gains, timestep_s) if sensors is None else afc_loop_map(h, gains, timestep_s, sensors)
+    return float(np.max(np.abs(np.linalg.eigvals(loop))))
 
 
-def critical_c(inertias: np.ndarray, gains: AFCGains, timestep_s: float, *, tolerance: float = 1e-4) -> float:
+def critical_c(inertias: np.ndarray, gains: AFCGains, timestep_s: float, *, tolerance: float = 1e-4,
+               sensors: LoopSensors | None = None) -> float:
     """Smallest c [-] at which the loop is unstable at some pose of inertias (S, 2, 2), by bisection.
 
-    Searches c in (0, 4]; returns 4.0 if the loop is stable at every pose up to there.
+    Searches c in (0, 4]; returns 4.0 if the loop is stable at every pose up to there. timestep_s
+    is the control period; sensors, if given, the linear parts of the measurement chain.
     """
     def unstable(c: float) -> bool:
         trial = AFCGains(kp=gains.kp, kd=gains.kd, c=c, kc=gains.kc)
-        return any(spectral_radius(h, trial, timestep_s) > 1.0 for h in inertias)
+        return any(spectral_radius(h, trial, timestep_s, sensors) > 1.0 for h in inertias)
 
     low, high = 0.0, 4.0
     if not unstable(high):

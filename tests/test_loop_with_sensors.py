@@ -1,0 +1,49 @@
+"""The linearised AFC loop with the sensor chain's linear parts predicts where full runs go unstable."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from afc_mujoco.arms.path import CirclePath
+from afc_mujoco.controllers import AFCGains
+from afc_mujoco.paper.bench import field_scenarios
+from afc_mujoco.sim.analysis import LoopSensors, afc_loop_map, afc_loop_matrix, critical_c, path_inertia
+from afc_mujoco.sim.simulation import simulate
+
+GRID_STEP = 0.05  # the c grid of a sweep: the prediction must fall within one step of the observed limit
+
+
+def test_without_sensors_the_map_is_the_six_by_six_loop() -> None:
+    h = path_inertia(CirclePath(), samples=8)
+    for pose in h:
+        loop = afc_loop_map(pose, AFCGains(), 0.001, LoopSensors())
+        np.testing.assert_allclose(loop[:6, :6], afc_loop_matrix(pose, AFCGains(), 0.001), rtol=1e-12, atol=1e-15)
+        np.testing.assert_array_equal(loop[:6, 6:], 0.0)  # x_{k−1} and the last velocity play no part
+
+
+def test_a_delay_lowers_the_limit_and_matched_filters_raise_it() -> None:
+    h = path_inertia(CirclePath(), samples=60)
+    ideal = critical_c(h, AFCGains(), 0.001, tolerance=1e-3)
+    delayed = [critical_c(h, AFCGains(), 0.001, tolerance=1e-3, sensors=LoopSensors(delay_periods=d)) for d in (1, 2)]
+    matched = critical_c(h, AFCGains(), 0.001, tolerance=1e-3, sensors=LoopSensors(
+        acceleration_sections=2, acceleration_cutoff_hz=100.0, torque_sections=2, torque_cutoff_hz=100.0))
+    unmatched = critical_c(h, AFCGains(), 0.001, tolerance=1e-3, sensors=LoopSensors(
+        acceleration_sections=2, acceleration_cutoff_hz=100.0))
+    assert ideal > delayed[0] > delayed[1]
+    assert matched > ideal > unmatched
+
+
+@pytest.mark.parametrize(("loop", "params"), [
+    (LoopSensors(delay_periods=1), ["sensors.delay_periods=1"]),
+    (LoopSensors(delay_periods=2), ["sensors.delay_periods=2"]),
+    (LoopSensors(differenced_velocity=True), ["sensors.velocity=difference"]),
+    (LoopSensors(torque_sections=1, torque_cutoff_hz=200.0), ["sensors.torque_order=1", "sensors.torque_cutoff_hz=200"]),
+])
+def test_predicted_limit_separates_stable_from_unstable_runs(loop: LoopSensors, params: list[str]) -> None:
+    """Full nonlinear runs under the paper's constant torque, one grid step below and above the prediction."""
+    c_star = critical_c(path_inertia(CirclePath(), samples=120), AFCGains(), 0.001, tolerance=1e-3, sensors=loop)
+    below, above = round(c_star - GRID_STEP, 3), round(c_star + GRID_STEP, 3)
+    low, high = simulate(field_scenarios("afc", "torque", [*params, f"afc.c={below},{above}", "duration_s=5"]))
+    assert low.stable, (c_star, below)
+    assert not high.stable, (c_star, above)
