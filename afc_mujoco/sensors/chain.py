@@ -75,6 +75,10 @@ class SensorChain:
         self.torque_filter = LowpassCascade(
             lowpass_gain(np.array([s.torque_cutoff_hz for s in settings]), period_s),
             np.array([s.torque_order for s in settings]), n_joints)
+        self.matched_filter = LowpassCascade(
+            lowpass_gain(np.array([s.acceleration_cutoff_hz for s in settings]), period_s),
+            np.array([s.acceleration_order if s.acceleration == "lowpass" and s.matched_filter else 0
+                      for s in settings]), n_joints)
         self.angle, self.velocity, self.difference, self.sensor = (np.zeros(shape) for _ in range(4))
         self.last_angle = q0 - period_s * qd0  # so that the first differenced velocity is about qd0
         self.last_velocity = qd0.copy()
@@ -121,6 +125,7 @@ class SensorChain:
         if noise is not None:
             sensor += self.torque_noise * noise[:, 2]
         self.torque_filter(sensor)
+        self.matched_filter(sensor)
         slot = j % len(self.history)
         for channel, value in enumerate((angle, velocity, acceleration, sensor)):
             self.history[slot, channel] = value

@@ -32,7 +32,9 @@ class SensorSettings(Parameters):
     angle. acceleration: the difference of two measured velocities over a period (today's Δq̇/h
     with a tachometer), that difference through `acceleration_order` first-order low-pass sections
     at `acceleration_cutoff_hz`, or the observer's. torque: the joint-torque sensor plus noise and a
-    bias, through `torque_order` first-order sections at `torque_cutoff_hz` (order 0: none). Every
+    bias, through `torque_order` first-order sections at `torque_cutoff_hz` (order 0: none), and,
+    with `matched_filter`, through the acceleration's low-pass as well, so that Td* = Tq − IN·θ̈
+    compares two signals filtered alike. Every
     channel can be `delay_periods` control periods late. Noise is drawn from each scenario's own
     stream, seeded by `seed`: the same seed gives the same numbers, alone or in any batch.
     """
@@ -58,6 +60,8 @@ class SensorSettings(Parameters):
     torque_cutoff_hz: float = param(200.0, unit="Hz", low=0.0, low_open=True,
                                     help="torque-sensor low-pass cutoff (torque_order > 0)")
     torque_order: int = param(0, unit="-", low=0, high=8, help="torque-sensor low-pass sections (0: none)")
+    matched_filter: bool = param(False, help="pass the torque through the acceleration's low-pass too (acceleration "
+                                             "= lowpass), as a disturbance observer's Q-filter acts on both")
     delay_periods: int = param(0, unit="periods", low=0, high=10_000, help="measurement delay, whole control periods")
     seed: int = param(0, unit="-", low=0, high=2**63 - 1, help="seed of this scenario's noise")
 

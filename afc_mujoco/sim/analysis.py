@@ -31,6 +31,7 @@ from afc_mujoco.arms.model import ArmVariant, build_batch
 from afc_mujoco.arms.path import CirclePath, joint_reference
 from afc_mujoco.controllers import AFCGains
 from afc_mujoco.controllers.dynamics import DynamicsModel
+from afc_mujoco.sensors.settings import SensorSettings
 from afc_mujoco.sim.scenario import INTEGRATORS
 
 
@@ -81,6 +82,19 @@ class LoopSensors:
     torque_sections: int = 0
     torque_cutoff_hz: float = 200.0
     differenced_velocity: bool = False
+    matched_filter: bool = False  # the torque also passes the acceleration's sections
+
+    @classmethod
+    def of(cls, settings: SensorSettings) -> LoopSensors:
+        """The linear parts of a measurement chain's settings."""
+        lowpass = settings.acceleration == "lowpass"
+        if "observer" in (settings.velocity, settings.acceleration):
+            raise ValueError("the linearised loop does not model the α-β-γ observer")
+        return cls(delay_periods=settings.delay_periods,
+                   acceleration_sections=settings.acceleration_order if lowpass else 0,
+                   acceleration_cutoff_hz=settings.acceleration_cutoff_hz, torque_sections=settings.torque_order,
+                   torque_cutoff_hz=settings.torque_cutoff_hz, differenced_velocity=settings.velocity == "difference",
+                   matched_filter=settings.matched_filter and lowpass)
 
 
 def afc_loop_map(h: np.ndarray, gains: AFCGains, period_s: float, sensors: LoopSensors) -> np.ndarray:
@@ -91,7 +105,8 @@ def afc_loop_map(h: np.ndarray, gains: AFCGains, period_s: float, sensors: LoopS
     delayed measurements (angle, velocity, acceleration, torque).
     """
     na, nt, d = sensors.acceleration_sections, sensors.torque_sections, sensors.delay_periods
-    blocks = 5 + na + nt + 4 * d
+    nm = na if sensors.matched_filter else 0
+    blocks = 5 + na + nt + nm + 4 * d
     inertia = gains.c * np.diag(np.diag(h))
     h_inv = np.linalg.inv(h)
     alpha_a = -math.expm1(-2 * math.pi * sensors.acceleration_cutoff_hz * period_s)
@@ -101,10 +116,11 @@ def afc_loop_map(h: np.ndarray, gains: AFCGains, period_s: float, sensors: LoopS
     def step(z: np.ndarray) -> np.ndarray:
         part = z.reshape(blocks, 2)
         x, v, u_prev, x_prev, vm_prev = part[:5]
-        fa, ft, delayed = part[5:5 + na], part[5 + na:5 + na + nt], part[5 + na + nt:].reshape(d, 4, 2)
+        fa, ft = part[5:5 + na], part[5 + na:5 + na + nt]
+        fm, delayed = part[5 + na + nt:5 + na + nt + nm], part[5 + na + nt + nm:].reshape(d, 4, 2)
         vm = (x - x_prev) / t if sensors.differenced_velocity else v
         a = (vm - vm_prev) / t if sensors.differenced_velocity else h_inv @ u_prev
-        fa_next, ft_next = fa.copy(), ft.copy()
+        fa_next, ft_next, fm_next = fa.copy(), ft.copy(), fm.copy()
         for i in range(na):
             fa_next[i] = fa_next[i] + alpha_a * (a - fa_next[i])
             a = fa_next[i]
@@ -112,12 +128,15 @@ def afc_loop_map(h: np.ndarray, gains: AFCGains, period_s: float, sensors: LoopS
         for i in range(nt):
             ft_next[i] = ft_next[i] + alpha_t * (torque - ft_next[i])
             torque = ft_next[i]
+        for i in range(nm):
+            fm_next[i] = fm_next[i] + alpha_a * (torque - fm_next[i])
+            torque = fm_next[i]
         now = np.stack([x, vm, a, torque])
         used = delayed[d - 1] if d else now
         u = -gains.kp * inertia @ used[0] - gains.kd * inertia @ used[1] + gains.kc * (used[3] - inertia @ used[2])
         shifted = np.concatenate([now[None], delayed[:-1]]) if d else delayed
         nxt = [x + t * v + t * t / 2 * h_inv @ u, v + t * h_inv @ u, u, x, vm]
-        return np.concatenate([np.concatenate(nxt), fa_next.ravel(), ft_next.ravel(), shifted.ravel()])
+        return np.concatenate([np.concatenate(nxt), fa_next.ravel(), ft_next.ravel(), fm_next.ravel(), shifted.ravel()])
 
     size = 2 * blocks
     return np.column_stack([step(unit) for unit in np.eye(size)])
