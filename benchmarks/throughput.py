@@ -31,6 +31,7 @@ from pathlib import Path
 import mujoco
 
 from afc_mujoco.controllers import AFCGains
+from afc_mujoco.disturbances import DisturbanceSet
 from afc_mujoco.paper.table import PAPER_DISTURBANCES
 from afc_mujoco.sim.scenario import Scenario, SimulationSettings
 from afc_mujoco.sim.simulation import BatchRun
@@ -60,7 +61,7 @@ def bare_step_time(run: BatchRun, *, from_rest: bool) -> float:
     if not from_rest:
         batch.reshape(data.qpos)[:] = run.reference.q[0]
         batch.reshape(data.qvel)[:] = run.reference.qd[0]
-        batch.reshape(data.qfrc_applied)[:] = run.disturbances.joint_torque_nm
+        DisturbanceSet([s.disturbances for s in run.scenarios], batch, data).start()  # the constant torques
     mujoco.mj_forward(model, data)
     start = time.perf_counter()
     for _ in range(run.settings.n_steps):
