@@ -16,9 +16,10 @@ for _name in (*_PAPER, *sorted(m.name for m in pkgutil.iter_modules(__path__))):
 
 from afc_mujoco.disturbances.friction import JointFriction  # noqa: E402
 from afc_mujoco.disturbances.harmonic import HarmonicForce  # noqa: E402
+from afc_mujoco.disturbances.harmonic_torque import HarmonicTorque  # noqa: E402
 from afc_mujoco.disturbances.payload import PayloadChange  # noqa: E402
 from afc_mujoco.disturbances.spring import Spring  # noqa: E402
 from afc_mujoco.disturbances.torque import ConstantTorque  # noqa: E402
 
 __all__ = ["DISTURBANCES", "Applier", "ConstantTorque", "Disturbance", "DisturbanceSet", "HarmonicForce",
-           "JointFriction", "PayloadChange", "Spring"]
+           "HarmonicTorque", "JointFriction", "PayloadChange", "Spring"]

@@ -1,0 +1,85 @@
+"""Harmonic joint torque: the paper's "15 sin(5t)" read as a torque on each joint, not a tip force.
+
+Not the paper's reading (its text says "horizontal harmonic force ... at the end of link 2", which
+`harmonic` implements); a hypothesis about its setup that `benchmarks/paper_hypotheses.py` tests.
+Defaults: A = 15 N m on both joints (the paper's 15, on the joints its constant torque acts on)
+at ω = 5 rad/s.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from afc_mujoco.arms.kinematics import TwoLinkKinematics
+from afc_mujoco.arms.model import BatchModel
+from afc_mujoco.disturbances.base import DISTURBANCES, Applier, Disturbance
+from afc_mujoco.parameters import param
+
+MAX_DISTURBANCE_TORQUE_NM = 1e4  # keeps every number MuJoCo sees finite (as the constant torque's)
+
+
+@DISTURBANCES.register
+@dataclass(frozen=True, kw_only=True)
+class HarmonicTorque(Disturbance):
+    """Torque A sin(ω t) [N m] on each joint, through `qfrc_applied`, held over each step."""
+
+    name = "harmonic_torque"
+    label = "harmonic joint torque"
+    controller_sees = "nothing directly; the torque sensor reads only the motor's torque, the acceleration shows the sum"
+    amplitude_nm: tuple[float, ...] = param((15.0, 15.0), unit="N m", low=-MAX_DISTURBANCE_TORQUE_NM,
+                                            high=MAX_DISTURBANCE_TORQUE_NM, length=2,
+                                            help="harmonic joint-torque amplitude A on (shoulder, elbow) in A sin(ω t)")
+    frequency_rad_s: float = param(5.0, unit="rad/s", low=0.0, help="harmonic joint-torque frequency ω")
+
+    def torque(self, time_s: np.ndarray) -> np.ndarray:
+        """The torque (T, joints) [N m] at instants time_s (T,)."""
+        return np.asarray(self.amplitude_nm) * np.sin(self.frequency_rad_s * time_s)[:, None]
+
+    def joint_torque(self, kinematics: TwoLinkKinematics, q: np.ndarray, qd: np.ndarray,
+                     time_s: np.ndarray) -> np.ndarray:
+        """A sin(ω t), whatever the pose."""
+        return np.broadcast_to(self.torque(time_s), q.shape)
+
+
+class _HarmonicTorqueApplier(Applier):
+    """Writes base + A sin(ω t) into `qfrc_applied` before each step.
+
+    base is what `qfrc_applied` holds when the first step begins, after every applier's `start`
+    (the constant torque's 10 N m, or zero), so that both kinds can act on one arm together.
+    """
+
+    per_step = True
+
+    def __init__(self, per_arm: list[Disturbance | None], batch: BatchModel, data: mujoco.MjData) -> None:
+        super().__init__(per_arm, batch, data)
+        n = len(per_arm)
+        self.amplitude = np.zeros((n, batch.n_joints))  # [N m]
+        self.frequency = np.zeros((n, 1))  # [rad/s]
+        for arm, d in enumerate(per_arm):
+            if isinstance(d, HarmonicTorque):
+                self.amplitude[arm] = d.amplitude_nm
+                self.frequency[arm] = d.frequency_rad_s
+        self.target = batch.reshape(data.qfrc_applied)  # (n, joints) view
+        self.base: np.ndarray | None = None  # [N m], read at the first step
+        self.phase = np.empty((n, 1))
+        self.added = np.empty((n, batch.n_joints))
+
+    def before_step(self, k: int, t: float) -> None:
+        if self.base is None:
+            self.base = self.target.copy()
+        np.multiply(self.frequency, t, out=self.phase)
+        np.sin(self.phase, out=self.phase)
+        np.multiply(self.amplitude, self.phase, out=self.added)
+        np.add(self.base, self.added, out=self.target)
+
+    def freeze(self, arms: np.ndarray) -> None:
+        self.amplitude[arms] = 0.0
+        if self.base is not None:
+            self.base[arms] = 0.0
+        self.target[arms] = 0.0
+
+
+HarmonicTorque.applier = _HarmonicTorqueApplier
