@@ -95,7 +95,8 @@ class DOBController(Controller):
         return self.current
 
     def commanded(self, current: np.ndarray) -> None:
-        """τ_{k−1} of the next instant is what the saturated drive applied, not what was asked."""
-        np.multiply(current, self.kt, out=self.torque)
+        """τ_{k−1} of the next instant is what the saturated drive applied, not what was asked (where the drive
+        cut the command: elsewhere τ_k stays as computed, since (τ/Kt)·Kt may differ from τ by a rounding)."""
+        np.multiply(current, self.kt, out=self.torque, where=current != self.current)
 
 

@@ -68,7 +68,8 @@ class SensorChain:
         self.noise = _Noise([s.seed for s in settings], n_joints) if any(s.noisy for s in settings) else None
         bandwidth = np.array([s.observer_bandwidth_hz for s in settings])
         uses_observer = any("observer" in (s.velocity, s.acceleration) for s in settings)
-        self.observer = AlphaBetaGamma(bandwidth, period_s, q0, qd0) if uses_observer else None
+        # started one period before instant 0 (as last_angle): its first prediction is the state at instant 0
+        self.observer = AlphaBetaGamma(bandwidth, period_s, q0 - period_s * qd0, qd0) if uses_observer else None
         self.acceleration_filter = LowpassCascade(
             lowpass_gain(np.array([s.acceleration_cutoff_hz for s in settings]), period_s),
             np.array([s.acceleration_order if s.acceleration == "lowpass" else 0 for s in settings]), n_joints)

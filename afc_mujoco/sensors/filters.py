@@ -21,9 +21,11 @@ class LowpassCascade:
     def __init__(self, gains: np.ndarray, orders: np.ndarray, n_joints: int) -> None:
         """gains: (n,) α of each arm; orders: (n,) number of sections of each arm (0: none)."""
         depth = int(orders.max(initial=0))
-        self.alpha = np.ones((depth, len(gains), 1))  # (sections, n, 1): α = 1 passes the input through
+        self.alpha = np.ones((depth, len(gains), 1))  # (sections, n, 1)
+        self.bypass = np.ones((depth, len(gains), 1), dtype=bool)  # arms without this section: input unchanged
         for section in range(depth):
             self.alpha[section, orders > section, 0] = gains[orders > section]
+            self.bypass[section, orders > section, 0] = False
         self.state = np.zeros((depth, len(gains), n_joints))
         self.scratch = np.zeros((len(gains), n_joints))
 
@@ -34,6 +36,7 @@ class LowpassCascade:
             np.subtract(x, y, out=self.scratch)
             self.scratch *= self.alpha[section]
             y += self.scratch
+            np.copyto(y, x, where=self.bypass[section])  # exactly x: y + (x − y) may differ from x by a rounding
             np.copyto(x, y)
         return x
 

@@ -275,6 +275,7 @@ class _Kernel:
         ref_end_point = ref.end_point[:, :, None]  # (T+1, 2, 1): broadcasts over the arms
         stop_when_all_frozen = recorder is None
         any_frozen = False
+        delayed = [(a, int(model.actuator_history[a, 0])) for a in range(model.nu) if model.actuator_history[a, 0] > 0]
 
         def freeze(arms: np.ndarray, step: int) -> None:
             """Stop the given arms for good: at rest at their last good pose, no current, no disturbance."""
@@ -286,6 +287,9 @@ class _Kernel:
             qd[arms] = 0.0
             ctrl[arms] = 0.0
             command[arms] = 0.0
+            for actuator, samples in delayed:  # a delayed drive would go on applying the currents it holds
+                if arms[actuator // nj]:
+                    mujoco.mj_initCtrlHistory(model, data, actuator, None, np.zeros((samples, 1)))
             disturbances.freeze(arms)
 
         def step(k: int) -> bool:
@@ -317,11 +321,11 @@ class _Kernel:
             np.copyto(last_q, q)
             mujoco.mj_step(model, data)
 
+            np.copyto(torque_measured, sensor_torque)  # read during step k: traced every step, seen at the next instant
             if (k + 1) % substeps == 0:  # a control period ends: what the next instant measures
                 np.subtract(qd, last_qd, out=qdd_measured)
                 np.divide(qdd_measured, period, out=qdd_measured)
                 np.copyto(last_qd, qd)
-                np.copyto(torque_measured, sensor_torque)
             error = tracking(q, ref_end_point[k + 1], errors.row())
             if any_frozen:
                 error[frozen] = 0.0
