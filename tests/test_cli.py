@@ -42,7 +42,8 @@ def test_options_reach_the_scenarios(run_cli, tmp_path: Path) -> None:
     assert run_cli(*args)[0] == 0
     afc = json.loads((tmp_path / "results.json").read_text())["cases"][0]["parameters"]
     assert afc["gains"]["c"] == 0.6 and afc["gains"]["kc"] == 0.9 and afc["gains"]["feedforward"] is True
-    assert afc["simulation"] == {"timestep_s": 0.002, "integrator": "euler", "duration_s": 1.0, "control_substeps": 1}
+    assert afc["simulation"] == {"timestep_s": 0.002, "integrator": "euler", "duration_s": 1.0, "control_substeps": 1,
+                                 "gravity_m_s2": [0.0, 0.0, -9.81]}
 
 
 def test_check_passes_at_paper_settings_and_fails_when_afc_is_unstable(run_cli, tmp_path: Path) -> None:

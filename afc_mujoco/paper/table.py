@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from afc_mujoco.arms.path import CirclePath
 from afc_mujoco.controllers import AFCGains, PDGains
 from afc_mujoco.disturbances import ConstantTorque, Disturbance, HarmonicForce, Spring
-from afc_mujoco.sim.scenario import Scenario
+from afc_mujoco.sim.scenario import Scenario, SimulationSettings
 
 TABLE_1_MEAN_ERROR_M: dict[tuple[str, str], float] = {
     ("afc", "none"): 0.000298,
@@ -60,9 +60,9 @@ def check_claims(mean_error_m: dict[tuple[str, str], float | None]) -> list[Clai
 def paper_mean_error_m(scenario: Scenario) -> float | None:
     """Table 1's mean track error [m] for a scenario that is one of the paper's eight cases, else None.
 
-    A case is the paper's when its arm, path, disturbance and gains are the paper's. What the
-    paper does not fix stays free: c, feed-forward, the controller's inertia model and the
-    numerics (step, integrator, duration).
+    A case is the paper's when its arm (payload, a horizontal plane), path, disturbance and gains
+    are the paper's. What the paper does not fix stays free: c, feed-forward, the controller's
+    inertia model, the sensors and the numerics (step, integrator, duration, control rate).
     """
     gains = scenario.controller
     if isinstance(gains, AFCGains):
@@ -71,7 +71,9 @@ def paper_mean_error_m(scenario: Scenario) -> float | None:
     else:
         same_gains = gains == PDGains()
     case = scenario.disturbance_name
-    paper_arm = scenario.parameters()["payload_mass_kg"] == PAPER_PAYLOAD_KG and scenario.path == CirclePath()
+    horizontal = scenario.simulation.gravity_m_s2 == SimulationSettings().gravity_m_s2  # the paper's plane
+    paper_arm = (scenario.parameters()["payload_mass_kg"] == PAPER_PAYLOAD_KG and scenario.path == CirclePath()
+                 and horizontal)
     if not (same_gains and paper_arm and PAPER_DISTURBANCES.get(case) == scenario.disturbances):
         return None
     return TABLE_1_MEAN_ERROR_M[(scenario.controller_name, case)]

@@ -149,9 +149,13 @@ def applies(parameter: Parameter, point: Point) -> bool:
 
 
 def normalise(point: Point) -> Point:
-    """The point over every parameter, with those that do not apply set to None."""
+    """The point over every parameter, with those that do not apply set to None; vectors as lists (as JSON has them)."""
     full = {name: point.get(name, p.default) for name, p in parameters().items()}
-    return {name: (full[name] if applies(p, full) else None) for name, p in parameters().items()}
+    return {name: (_json_native(full[name]) if applies(p, full) else None) for name, p in parameters().items()}
+
+
+def _json_native(value: Any) -> Any:
+    return list(value) if isinstance(value, tuple) else value
 
 
 def varying(points: Sequence[Point]) -> list[str]:
@@ -204,7 +208,7 @@ def scenarios_of(points: Sequence[Point]) -> list[Scenario]:
             scenarios.append(build_scenario(point))
         except AfcMujocoError as error:
             shown = ", ".join(f"{k}={format_value(v)}" for k, v in point.items()
-                              if v is not None and k in table and v != table[k].default)
+                              if v is not None and k in table and v != _json_native(table[k].default))
             raise SweepError(f"scenario {shown or 'of defaults'}: {error}") from None
     return scenarios
 
@@ -294,7 +298,11 @@ def scalar(parameter: Parameter, value: Any) -> Value:
     if parameter.kind in ("float", "int"):
         if isinstance(value, bool) or not isinstance(value, int | float | str):
             raise SweepError(f"parameter '{name}': {value!r} is not a number")
-        number = _number(name, value) if isinstance(value, str) else float(value)
+        try:
+            number = _number(name, value) if isinstance(value, str) else float(value)
+        except OverflowError:  # an integer beyond any float (TOML integers have no size limit)
+            digits = int(abs(int(value)).bit_length() * math.log10(2)) + 1  # only an int overflows
+            raise SweepError(f"parameter '{name}': an integer of {digits} digits is not a finite number") from None
         if not math.isfinite(number):
             raise SweepError(f"parameter '{name}': {value!r} is not a finite number")
         if parameter.kind == "int":
