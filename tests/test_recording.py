@@ -28,6 +28,7 @@ from afc_mujoco.recording import (
     SCALAR_ENTITIES,
     documented_paths,
     entities,
+    layout,
     read_recording,
     reader,
     stream,
@@ -203,7 +204,8 @@ def test_vectorised_diag_h_equals_mujoco_at_every_pose(payload) -> None:
 # --- the layout -----------------------------------------------------------------------------------------
 
 def _blueprint(path: Path) -> tuple[dict, dict, dict]:
-    """Views and containers of the stored blueprint by id, and the time panel's properties."""
+    """Views (with their overrides, by entity) and containers of the stored blueprint by id, and
+    the time panel's properties."""
     views: dict[str, dict] = defaultdict(dict)
     containers: dict[str, dict] = defaultdict(dict)
     panel: dict = {}
@@ -211,7 +213,10 @@ def _blueprint(path: Path) -> tuple[dict, dict, dict]:
         batch = chunk.to_record_batch()
         values = {n: batch.column(n).to_pylist()[-1] for n in batch.schema.names if ":" in n}
         parts = chunk.entity_path.strip("/").split("/")
-        if parts[0] == "view":
+        if parts[0] == "view" and "overrides" in parts:  # a view's override of one entity's style
+            entity = "/" + "/".join(parts[parts.index("overrides") + 1: parts.index("visualizers")])
+            views[parts[1]].update({f"{entity} {k}": v for k, v in values.items()})
+        elif parts[0] == "view":
             views[parts[1]].update(values)
         elif parts[0] == "container":
             containers[parts[1]].update(values)
@@ -226,17 +231,87 @@ def test_layout_opens_on_the_papers_figures_afc_vs_pd(bench_dir: Path) -> None:
     tabs = next(c for c in containers.values() if c.get("ContainerBlueprint:active_tab"))
     first = tabs["ContainerBlueprint:active_tab"][0]
     assert tabs["ContainerBlueprint:contents"][0] == first
-    grid = containers[first.split("/")[1]]
-    assert grid["ContainerBlueprint:display_name"] == ["Paper: path and track error"]
-    assert grid["ContainerBlueprint:grid_columns"] == [4]
-    shown = [views[item.split("/")[1]] for item in grid["ContainerBlueprint:contents"]]
+    names = [containers[item.split("/")[1]]["ContainerBlueprint:display_name"][0]
+             for item in tabs["ContainerBlueprint:contents"]]
+    assert names == [tab.name for tab in layout.tabs(SCENARIOS)] == [
+        "Paper: path and track error", "AFC: −Td* vs Td", "AFC: IN vs diag(H)", "Joints: none", "Joints: torque",
+        "Joints: spring", "Joints: harmonic", "Parameters and metrics"]
+    paper = containers[first.split("/")[1]]
+    assert paper["ContainerBlueprint:row_shares"] == [2.0, 1.0, 1.0]  # the paths, AFC's and PD's track errors
+    rows = [containers[item.split("/")[1]]["ContainerBlueprint:contents"] for item in paper["ContainerBlueprint:contents"]]
+    shown = [[views[item.split("/")[1]] for item in row] for row in rows]
     order = ("none", "torque", "spring", "harmonic")
-    for d, view in zip(order, shown[:4], strict=True):  # top row: paths
+    for d, view in zip(order, shown[0], strict=True):  # top row: paths
         assert view["ViewBlueprint:class_identifier"] == ["2D"]
         assert view["ViewContents:query"] == ["/reference/plane/**", f"/afc/{d}/plane/**", f"/pd/{d}/plane/**"]
-    for d, view in zip(order, shown[4:], strict=True):  # bottom row: track errors
-        assert view["ViewBlueprint:class_identifier"] == ["TimeSeries"]
-        assert view["ViewContents:query"] == [f"/afc/{d}/track_error_mm", f"/pd/{d}/track_error_mm"]
+    for controller, row in zip(("afc", "pd"), shown[1:], strict=True):  # a row of track errors per controller
+        for d, view in zip(order, row, strict=True):
+            assert view["ViewBlueprint:class_identifier"] == ["TimeSeries"]
+            assert view["ViewContents:query"] == [f"/{controller}/{d}/track_error_mm"]
+
+
+def _time_series_views() -> list[layout.View]:
+    return [v for tab in layout.tabs(SCENARIOS) for row in tab.rows for v in row if v.kind == "TimeSeries"]
+
+
+def test_every_series_a_view_names_is_recorded_with_its_legend_and_colour(contents) -> None:
+    for view in _time_series_views():
+        for line in view.lines:
+            series = contents.series[line.entity]
+            assert line.column < series.values.shape[1], view.name
+        assert any(line.shown for line in view.lines), view.name
+    for tab in layout.tabs(SCENARIOS):
+        for row in tab.rows:
+            for view in row:
+                assert set(view.contents) <= contents.entity_paths | {
+                    c for c in view.contents if c.endswith("/**")}, view.name
+
+
+def test_lines_that_may_lie_on_each_other_are_thinner_the_later_rerun_draws_them() -> None:
+    """rerun draws a time-series view's entities in the order of their paths, and an entity's series
+    in order, the last on top: each series is narrower than every one drawn before it, so that a
+    line on top of another never hides it."""
+    for view in _time_series_views():
+        widths = [line.width for line in sorted(view.lines, key=lambda line: (line.entity, line.column))]
+        assert all(a > b for a, b in zip(widths[:-1], widths[1:])), view.name
+        assert view.legend == (sum(line.shown for line in view.lines) > 1)
+
+
+def test_fixed_value_axes_hold_every_recorded_sample(contents) -> None:
+    """The axes the layout fixes (estimates, joint angles) come from the desired motion: every sample
+    of every series they show, the estimate's start included, lies inside, off the frame."""
+    fixed = [v for v in _time_series_views() if v.y_range is not None]
+    assert {v.name.split(" [")[0].split(" ", 1)[1] for v in fixed} == {"−Td* vs Td", "IN vs diag(H)", "joint angles"}
+    for view in fixed:
+        low, high = view.y_range
+        margin = 0.01 * (high - low)
+        for line in (line for line in view.lines if line.shown):
+            values = contents.series[line.entity].values[:, line.column]
+            assert low + margin < values.min() and values.max() < high - margin, (view.name, line.legend)
+
+
+def test_the_plane_shows_the_arms_whole_reach_and_nests_lines_that_lie_on_each_other(bench_dir, contents) -> None:
+    bounds = entities.plane_bounds(SCENARIOS[0])
+    (x0, x1), (y0, y1) = bounds.x_m, bounds.y_m
+    arm = np.concatenate([np.asarray(c.to_record_batch().column("LineStrips2D:strips").flatten().flatten().flatten())
+                          for c in _chunks(bench_dir / RECORDING_FILE)
+                          if c.entity_path.endswith("/plane/arm") and not c.is_static]).reshape(-1, 2)
+    for points in (arm, *contents.paths_m.values()):
+        assert (x0 < points[:, 0]).all() and (points[:, 0] < x1).all()
+        assert (y0 < points[:, 1]).all() and (points[:, 1] < y1).all()
+    assert x0 < -0.02 and y0 < -0.23 and y1 > 0.23  # the base, the elbow's lowest, the path's top
+    styles: dict[str, tuple[float, float]] = {}
+    for chunk in _chunks(bench_dir / RECORDING_FILE):
+        batch = chunk.to_record_batch()
+        if chunk.is_static and "LineStrips2D:draw_order" in batch.schema.names:
+            styles[chunk.entity_path] = (batch.column("LineStrips2D:draw_order").to_pylist()[0][0],
+                                         abs(batch.column("LineStrips2D:radii").to_pylist()[0][0]))  # ui points: < 0
+    for kind in ("actual", "arm"):  # AFC (the first controller) on top, thinner
+        afc, pd = styles[f"/afc/torque/plane/{kind}"], styles[f"/pd/torque/plane/{kind}"]
+        assert afc[0] > pd[0] and afc[1] < pd[1]
+    desired = styles["/reference/plane/desired"]
+    assert desired[0] < min(v[0] for v in styles.values() if v is not desired)
+    assert desired[1] > max(v[1] for k, v in styles.items() if k.endswith("/actual"))
 
 
 def test_run_records_its_single_case_with_combined_disturbances(tmp_path: Path) -> None:
@@ -427,8 +502,10 @@ def test_streamed_recording_equals_the_one_written_after_the_run(tmp_path, durat
     views_a, _, panel_a = _blueprint(after)
     views_b, _, panel_b = _blueprint(streamed)
     assert panel_a == panel_b
-    assert sorted(repr(sorted(v.items())) for v in views_a.values()) == sorted(
-        repr(sorted(v.items())) for v in views_b.values())
+    def stable(view: dict) -> str:  # without the ids each blueprint draws anew
+        return repr(sorted((k, v) for k, v in view.items() if not k.endswith("instruction_ids")))
+
+    assert sorted(stable(v) for v in views_a.values()) == sorted(stable(v) for v in views_b.values())
 
 
 def test_interrupted_streamed_recording_leaves_no_file_and_no_process(tmp_path) -> None:

@@ -1,72 +1,287 @@
-"""The recording's default layout (a rerun blueprint stored in the file)."""
+"""The recording's default layout: tabs of views that name every series they draw, and the rerun
+blueprint built from them (stored in the file).
+
+`tabs` is the layout as data (what `benchmarks/viewer_check.py` looks for on the screen);
+`blueprint` is the same layout for rerun. Each tab is rows of views of equal width, the rows
+sized by `Tab.row_shares`:
+
+1. *Paper: path and track error* (the paper's Figs. 6-13): one column per disturbance; the path
+   in the plane on top (y up, rulers in metres, the arm's whole reach), then the track error [mm]
+   of each controller in a row of its own, so that 0.3 mm reads as well as 9 mm.
+2. *{C}: −Td* vs Td* and *{C}: IN vs diag(H)*, per controller that estimates the disturbance
+   (AFC, TDC, DOB): its estimate over the truth, a row per joint, a column per disturbance.
+3. *Joints: {disturbance}*: a row per controller with its joint angles (over the reference), joint
+   errors, motor currents and joint torques, shoulder and elbow.
+4. *Parameters and metrics*: every case's parameters and results as text.
+
+Every view shows its whole run on the time axis. rerun draws the series of a time-series view in
+the order of their entity paths, and of an entity's series, the last on top; so each view's
+widths go by that order: the entity drawn last is the thinnest (`TOP_WIDTH`), each one under it
+`WIDTH_STEP` wider, an entity's shoulder `JOINT_STEP` wider than its elbow, and lines that lie on
+each other (a controller on its reference, an estimate on its truth, a shoulder on its elbow)
+all show.
+"""
 
 from __future__ import annotations
 
 from collections import defaultdict
 from collections.abc import Sequence
-from typing import Any
+from dataclasses import dataclass
+from typing import Any, Literal
 
 from afc_mujoco.paper.table import DISTURBANCE_CASES
-from afc_mujoco.recording.entities import REFERENCE, TIMELINE, case_path
+from afc_mujoco.recording.entities import (
+    DESIRED_COLOR,
+    REFERENCE,
+    RGB,
+    TIMELINE,
+    PlaneBounds,
+    case_path,
+    controller_color,
+    controller_label,
+    controller_ranks,
+    light,
+    plane_bounds,
+    plane_radius,
+    reference_range,
+    series_colors,
+    series_names,
+)
 from afc_mujoco.sim.scenario import Scenario
 
-# --- the layout ------------------------------------------------------------------------------------
+TOP_WIDTH = 2.0  # [ui points] of the series drawn last in a time-series view
+WIDTH_STEP = 3.5  # [ui points] wider for each entity drawn under it
+JOINT_STEP = 1.5  # [ui points] wider for an entity's shoulder, drawn under its elbow
+TIME_MARGIN = 0.02  # of the run, either side of the time axis, so that its first and last ticks show
+JOINTS = ("shoulder", "elbow")
+# The estimates a controller may expose, each over its truth, and the title of their views.
+ESTIMATES = (("disturbance/estimate_nm", "disturbance/true_nm", "−Td* vs Td [N m]"),
+             ("inertia/estimate_kgm2", "inertia/diag_h_kgm2", "IN vs diag(H) [kg m²]"))
+# What a time-series view shows of one entity: its path, its SCALAR_ENTITIES key (or 'reference'),
+# the controller whose colours it has, the one joint shown (None: every series).
+Part = tuple[str, str, str, int | None]
 
-def blueprint(scenarios: Sequence[Scenario]) -> Any:
-    """The default layout: tabs of grids, one column per disturbance, AFC and PD overlaid in each view.
 
-    Tab 1 mirrors the paper's Figs. 6-13: the path in the plane (top row) and the track error
-    (bottom row) per disturbance. Tab 2: AFC's −Td* over the true Td, and IN over diag(H). Then a
-    tab per disturbance with joint angles, joint errors, motor currents and joint torques (AFC and
-    PD in each view), and one with every case's parameters and metrics.
+@dataclass(frozen=True)
+class Line:
+    """A series of a view: column `column` of `entity`'s values, its legend, colour and width [ui points].
+
+    shown: False for a series the view leaves out (its legend entry is greyed), e.g. the elbow in
+    a view of the shoulder.
     """
-    import rerun.blueprint as rrb
 
+    entity: str
+    column: int
+    legend: str
+    color: RGB
+    width: float
+    shown: bool = True
+
+
+@dataclass(frozen=True)
+class View:
+    """One view: kind, title, contents (entity queries) and the lines it draws, in draw order (last on top).
+
+    legend: whether the plot shows its legend (a view of one line is named by its title instead),
+    in the top right corner or, with legend_low, the bottom right one. y_range: the value axis
+    (unit of the series), or None to fit the data.
+    """
+
+    kind: Literal["2D", "TimeSeries", "TextDocument"]
+    name: str
+    contents: tuple[str, ...]
+    lines: tuple[Line, ...] = ()
+    legend: bool = True
+    legend_low: bool = False
+    y_range: tuple[float, float] | None = None
+
+
+@dataclass(frozen=True)
+class Tab:
+    """A tab: rows of views of equal width, each row's height in proportion to its share."""
+
+    name: str
+    rows: tuple[tuple[View, ...], ...]
+    row_shares: tuple[float, ...]
+
+
+# --- the layout as data ----------------------------------------------------------------------------
+
+def tabs(scenarios: Sequence[Scenario]) -> list[Tab]:
+    """The default layout of a file holding these scenarios (see the module docstring)."""
     columns = _disturbance_columns(scenarios)
-    by_column: dict[str, list[Scenario]] = defaultdict(list)
-    for s in scenarios:
-        by_column[case_path(s).rsplit("/", 1)[1]].append(s)
-    bounds = rrb.VisualBounds2D(x_range=[-0.02, 0.4], y_range=[-0.26, 0.03])  # y flipped by /plane
-    paths, errors = [], []
+    ranks = controller_ranks(scenarios)
+    cases: dict[tuple[str, str], Scenario] = {
+        (s.controller_name, _column(s)): s for s in scenarios}
+    duration_s = scenarios[0].simulation.duration_s
+    series = _SeriesViews(duration_s)
+
+    paths = tuple(_path_view(d, [cases[c, d] for c in ranks if (c, d) in cases], ranks, plane_bounds(scenarios[0]))
+                  for d in columns)
+    errors = tuple(tuple(series.view(f"{controller_label(c)} track error [mm]: {d}",
+                                     [(f"{case_path(cases[c, d])}/track_error_mm", "track_error_mm", c, None)])
+                         for d in columns if (c, d) in cases) for c in ranks)
+    path_share = max(2.0, 1.0 + 0.5 * len(errors))  # the plane: half the tab for two controllers
+    result = [Tab("Paper: path and track error", (paths, *errors), (path_share, *(1.0 for _ in errors)))]
+
+    for c in ranks:
+        estimating = [cases[c, d] for d in columns if (c, d) in cases
+                      and "disturbance_estimate_nm" in cases[c, d].controller_class.signals_exposed]
+        for estimate, truth, title in ESTIMATES:
+            if estimating:
+                views = tuple(tuple(_estimate_view(series, s, estimate, truth, title, joint) for s in estimating)
+                              for joint in range(len(JOINTS)))
+                result.append(Tab(f"{controller_label(c)}: {title.split(' [')[0]}", views, (1.0,) * len(views)))
+
+    signals = (("joints/error_rad", "joint errors [rad]"), ("joints/current_a", "motor currents [A]"),
+               ("joints/torque_nm", "joint torques [N m]"))
     for d in columns:
-        roots = [case_path(s) for s in by_column[d]]
-        paths.append(rrb.Spatial2DView(name=f"path: {d}", origin="/", visual_bounds=bounds,
-                                       contents=[f"{REFERENCE}/plane/**", *(f"{r}/plane/**" for r in roots)]))
-        errors.append(rrb.TimeSeriesView(name=f"track error [mm]: {d}", origin="/",
-                                         contents=[f"{r}/track_error_mm" for r in roots]))
-    tabs: list[Any] = [rrb.Grid(*paths, *errors, grid_columns=len(columns), name="Paper: path and track error")]
-    estimating = [(d, [case_path(s) for s in by_column[d]
-                       if "disturbance_estimate_nm" in s.controller_class.signals_exposed]) for d in columns]
-    afc = [(d, roots) for d, roots in estimating if roots]
-    if afc:
-        estimates = [rrb.TimeSeriesView(name=f"−Td* vs Td [N m]: {d}", origin="/",
-                                        contents=[f"{r}/disturbance/**" for r in roots]) for d, roots in afc]
-        inertias = [rrb.TimeSeriesView(name=f"IN vs diag(H) [kg m²]: {d}", origin="/",
-                                       contents=[f"{r}/inertia/**" for r in roots]) for d, roots in afc]
-        tabs.append(rrb.Grid(*estimates, *inertias, grid_columns=len(afc), name="Estimates vs truth"))
-    signals = (("joints/angle_rad", "joint angles [rad]"), ("joints/error_rad", "joint errors [rad]"),
-               ("joints/current_a", "motor currents [A]"), ("joints/torque_nm", "joint torques [N m]"))
-    for d in columns:
-        roots = [case_path(s) for s in by_column[d]]
-        views = [rrb.TimeSeriesView(name=f"{label}: {d}", origin="/",
-                                    contents=[f"{r}/{entity}" for r in roots]
-                                    + ([f"{REFERENCE}/joints/angle_rad"] if entity == "joints/angle_rad" else []))
-                 for entity, label in signals]
-        tabs.append(rrb.Grid(*views, grid_columns=2, name=f"Joints: {d}"))
-    docs = [rrb.TextDocumentView(name=case_path(s), origin=f"{case_path(s)}/info") for s in scenarios]
-    tabs.append(rrb.Grid(*docs, grid_columns=max(1, len(columns)), name="Parameters and metrics"))
-    return rrb.Blueprint(
-        rrb.Tabs(*tabs, active_tab=0),
-        rrb.TimePanel(timeline=TIMELINE, state="expanded"),
-        rrb.BlueprintPanel(state="collapsed"),
-        rrb.SelectionPanel(state="collapsed"),
-        auto_views=False,
-    )
+        rows = []
+        for c in ranks:
+            if (c, d) not in cases:
+                continue
+            root = case_path(cases[c, d])
+            angles = reference_range(cases[c, d], "reference")
+            assert angles is not None
+            rows.append((series.view(f"{controller_label(c)} joint angles [rad]: {d}",
+                                     [(f"{root}/joints/angle_rad", "joints/angle_rad", c, None),
+                                      (f"{REFERENCE}/joints/angle_rad", "reference", "", None)],
+                                     y_range=_room_above(*angles)),
+                         *(series.view(f"{controller_label(c)} {label}: {d}", [(f"{root}/{entity}", entity, c, None)])
+                           for entity, label in signals)))
+        result.append(Tab(f"Joints: {d}", tuple(rows), (1.0,) * len(rows)))
+
+    docs = [View("TextDocument", case_path(s), (f"{case_path(s)}/info",)) for s in scenarios]
+    width = max(1, len(columns))
+    doc_rows = tuple(tuple(docs[i:i + width]) for i in range(0, len(docs), width))
+    result.append(Tab("Parameters and metrics", doc_rows, (1.0,) * len(doc_rows)))
+    return result
+
+
+def _estimate_view(series: _SeriesViews, scenario: Scenario, estimate: str, truth: str, title: str,
+                   joint: int) -> View:
+    """A controller's estimate at one joint over the truth, on an axis that holds both (`_estimate_axis`)."""
+    root, controller = case_path(scenario), scenario.controller_name
+    truth_range = reference_range(scenario, truth, joint)
+    parts: list[Part] = [(f"{root}/{estimate}", estimate, controller, joint)]
+    if truth_range is not None:
+        parts.append((f"{root}/{truth}", truth, controller, joint))
+    axis = _estimate_axis(scenario, truth, truth_range)
+    name = f"{controller_label(controller)} {title}, {JOINTS[joint]}: {_column(scenario)}"
+    return series.view(name, parts, y_range=axis, legend_low=truth == "inertia/diag_h_kgm2")
+
+
+def _estimate_axis(scenario: Scenario, truth: str, truth_range: tuple[float, float] | None) -> tuple[float, float] | None:
+    """The value axis of an estimate over its truth, from the truth along the desired motion, so that
+    flat lines sit off the frame: a torque axis holds zero (where the estimate starts) and the
+    truth, with room for the legend above (`_room_above`); an inertia axis runs from zero to 1.2
+    times the larger of diag(H) and c·diag(H) (c: the controller's inertia-estimate factor, where
+    it has one), the legend low. None (fit the data) where the truth is unknown or zero throughout."""
+    if truth_range is None:
+        return None
+    if truth == "inertia/diag_h_kgm2":
+        return 0.0, 1.2 * truth_range[1] * max(1.0, float(getattr(scenario.controller, "c", 1.0)))
+    return _room_above(min(0.0, truth_range[0]), max(0.0, truth_range[1]))
+
+
+def _room_above(low: float, high: float) -> tuple[float, float] | None:
+    """An axis holding [low, high] with 10 % of the span below and 60 % above, where the legend (top
+    right) then sits over no data; None for an empty span."""
+    span = high - low
+    return None if span <= 0.0 else (low - 0.1 * span, high + 0.6 * span)
+
+
+@dataclass(frozen=True)
+class _SeriesViews:
+    """Builds time-series views over a run of duration_s [s]."""
+
+    duration_s: float
+
+    def view(self, name: str, parts: Sequence[Part], *, y_range: tuple[float, float] | None = None,
+             legend_low: bool = False) -> View:
+        """A view of entities (`Part`s), widths by rerun's draw order (the last entity path on top)."""
+        ordered = sorted(parts, key=lambda p: p[0])
+        lines = []
+        for depth, (path, entity, controller, joint) in enumerate(reversed(ordered)):
+            names, colors = series_names(entity, controller), series_colors(entity, controller)
+            lines += [Line(path, i, names[i], colors[i],
+                           TOP_WIDTH + WIDTH_STEP * depth + JOINT_STEP * (len(names) - 1 - i), shown=joint in (None, i))
+                      for i in range(len(names))]
+        lines.sort(key=lambda line: (line.entity, line.column))
+        return View("TimeSeries", name, tuple(p[0] for p in parts), tuple(lines),
+                    legend=sum(line.shown for line in lines) > 1, legend_low=legend_low, y_range=y_range)
+
+
+def _path_view(column: str, cases: list[Scenario], ranks: dict[str, int], bounds: PlaneBounds) -> View:
+    """The plane of one disturbance: the desired path, then each case's path and arm, the first controller on top."""
+    n = len(ranks)
+    lines = [Line(f"{REFERENCE}/plane/desired", 0, "desired", DESIRED_COLOR, 2 * plane_radius(None, n))]
+    for kind in ("actual", "arm"):
+        for s in sorted(cases, key=lambda s: -ranks[s.controller_name]):
+            c = s.controller_name
+            color = controller_color(c) if kind == "actual" else light(controller_color(c))
+            legend = controller_label(c) if kind == "actual" else f"{controller_label(c)} arm"
+            width = 2 * plane_radius(ranks[c], n, arm=kind == "arm")
+            lines.append(Line(f"{case_path(s)}/plane/{kind}", 0, legend, color, width))
+    contents = (f"{REFERENCE}/plane/**", *(f"{case_path(s)}/plane/**" for s in cases))
+    return View("2D", f"path: {column}", contents, tuple(lines))
+
+
+def _column(scenario: Scenario) -> str:
+    """The disturbance segment of a scenario's path, e.g. 'spring_torque'."""
+    return case_path(scenario).rsplit("/", 1)[1]
 
 
 def _disturbance_columns(scenarios: Sequence[Scenario]) -> list[str]:
     """Disturbance segments in the paper's order first, then any others in order of appearance."""
-    seen = list(dict.fromkeys(case_path(s).rsplit("/", 1)[1] for s in scenarios))
+    seen = list(dict.fromkeys(_column(s) for s in scenarios))
     return [d for d in DISTURBANCE_CASES if d in seen] + [d for d in seen if d not in DISTURBANCE_CASES]
 
 
+# --- the blueprint ---------------------------------------------------------------------------------
+
+def blueprint(scenarios: Sequence[Scenario]) -> Any:
+    """The default layout (`tabs`) as a rerun blueprint: tabs of rows, the first tab active,
+    the time panel collapsed to its play bar, the other panels hidden."""
+    import rerun.blueprint as rrb
+
+    bounds = plane_bounds(scenarios[0])
+    duration_s = scenarios[0].simulation.duration_s
+    containers = [rrb.Vertical(*(rrb.Horizontal(*(_rerun_view(v, bounds, duration_s) for v in row)) for row in tab.rows),
+                               row_shares=list(tab.row_shares), name=tab.name)
+                  for tab in tabs(scenarios)]
+    return rrb.Blueprint(
+        rrb.Tabs(*containers, active_tab=0),
+        rrb.TimePanel(timeline=TIMELINE, state="collapsed"),
+        rrb.BlueprintPanel(state="hidden"),
+        rrb.SelectionPanel(state="hidden"),
+        auto_views=False,
+    )
+
+
+def _rerun_view(view: View, bounds: PlaneBounds, duration_s: float) -> Any:
+    import rerun as rr
+    import rerun.blueprint as rrb
+
+    if view.kind == "TextDocument":
+        return rrb.TextDocumentView(name=view.name, origin=view.contents[0])
+    if view.kind == "2D":
+        return rrb.Spatial2DView(
+            name=view.name, origin="/", contents=list(view.contents),
+            visual_bounds=rrb.VisualBounds2D(x_range=list(bounds.x_m), y_range=list(bounds.y_m)),
+            spatial_information=rrb.SpatialInformation.from_fields(axes=rr.ViewCoordinates.for_2d(x="right", y="up")),
+            rulers=rrb.Rulers(True, name_x="x [m]", name_y="y [m]"))
+    by_entity: dict[str, list[Line]] = defaultdict(list)
+    for line in view.lines:
+        by_entity[line.entity].append(line)
+    overrides: dict[Any, Any] = {entity: rr.SeriesLines.from_fields(widths=[line.width for line in lines],
+                                                    visible_series=[line.shown for line in lines])
+                 for entity, lines in by_entity.items()}
+    margin_s = TIME_MARGIN * duration_s
+    run = rrb.TimeRange(start=rrb.TimeRangeBoundary.absolute(seconds=-margin_s),
+                        end=rrb.TimeRangeBoundary.absolute(seconds=duration_s + margin_s))
+    corner = rrb.Corner2D.RightBottom if view.legend_low else rrb.Corner2D.RightTop
+    return rrb.TimeSeriesView(name=view.name, origin="/", contents=list(view.contents), overrides=overrides,
+                              axis_x=rrb.TimeAxis(view_range=run),
+                              axis_y=rrb.ScalarAxis(range=view.y_range) if view.y_range else None,
+                              plot_legend=rrb.PlotLegend(corner, visible=view.legend))

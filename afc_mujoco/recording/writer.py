@@ -23,16 +23,19 @@ from afc_mujoco.recording.entities import (
     ARM_RATE_HZ,
     DESIRED_COLOR,
     REFERENCE,
-    SCALAR_ENTITIES,
     TIMELINE,
-    TRUTH_COLORS,
-    TRUTHS,
     PlanarInertiaDiagonal,
     case_path,
     controller_color,
     controller_label,
-    elbow_color,
+    controller_ranks,
+    light,
+    plane_bounds,
+    plane_draw_order,
+    plane_radius,
     plant_inertia_diagonal,
+    series_colors,
+    series_names,
     true_disturbance,
 )
 from afc_mujoco.recording.layout import blueprint
@@ -186,6 +189,7 @@ class RecordingLog:
         self.kinematics = TwoLinkKinematics.from_model(load_arm_model())
         timestep_s = self.scenarios[0].simulation.timestep_s
         self.arm_stride = max(1, round(1.0 / (ARM_RATE_HZ * timestep_s)))
+        self.ranks = controller_ranks(self.scenarios)
         self.styles: dict[tuple[str, str], Any] = {}
         self.styled: set[str] = set()  # entities whose style is logged (with their first rows)
         self.end_points: list[list[np.ndarray]] = [[] for _ in self.scenarios]  # for plane/actual
@@ -198,13 +202,22 @@ class RecordingLog:
         rec = self.rec
         rec.send_recording_name(f"afc-mujoco {command}")
         rec.send_property("run", rr.AnyValues(command=command, **versions))  # type: ignore[arg-type]
-        flip = rr.Transform3D(scale=[1.0, -1.0, 1.0])
-        rec.log(f"{REFERENCE}/plane", flip, static=True, strict=True)
+        n = len(self.ranks)
+        bounds = plane_bounds(self.scenarios[0])
+        rec.log(f"{REFERENCE}/plane/legend", rr.Points2D(
+            [bounds.legend_position(0)], colors=[DESIRED_COLOR], labels=["desired"], radii=rr.Radius.ui_points(4.0),
+            draw_order=plane_draw_order("legend", None, n)), static=True, strict=True)
         for scenario in self.scenarios:
-            root, color = case_path(scenario), controller_color(scenario.controller_name)
-            rec.log(f"{root}/plane", flip, static=True, strict=True)
-            arm = rr.LineStrips2D.from_fields(colors=[color], radii=rr.Radius.ui_points(2.0))
+            root, controller = case_path(scenario), scenario.controller_name
+            rank, color, label = self.ranks[controller], controller_color(controller), controller_label(controller)
+            arm = rr.LineStrips2D.from_fields(colors=[light(color)],
+                                              radii=rr.Radius.ui_points(plane_radius(rank, n, arm=True)),
+                                              draw_order=plane_draw_order("arm", rank, n))
             rec.log(f"{root}/plane/arm", arm, static=True, strict=True)
+            legend = rr.Points2D([bounds.legend_position(1 + rank), bounds.legend_position(1 + rank, column=1)],
+                                 colors=[color, light(color)], labels=[label, f"{label} arm"],
+                                 radii=rr.Radius.ui_points(4.0), draw_order=plane_draw_order("legend", None, n))
+            rec.log(f"{root}/plane/legend", legend, static=True, strict=True)
             if "inertia_estimate_kgm2" in scenario.controller_class.signals_exposed:
                 PlanarInertiaDiagonal.of(scenario.payload_mass_kg)  # fitted now, not with the last rows
 
@@ -227,15 +240,18 @@ class RecordingLog:
 
         rec = self.rec
         desired = np.concatenate(self.desired)
-        rec.log(f"{REFERENCE}/plane/desired", rr.LineStrips2D([desired], colors=[DESIRED_COLOR],
-                                                              radii=rr.Radius.ui_points(2.5), labels=["desired"]),
-                static=True, strict=True)
+        n = len(self.ranks)
+        rec.log(f"{REFERENCE}/plane/desired", rr.LineStrips2D(
+            [desired], colors=[DESIRED_COLOR], radii=rr.Radius.ui_points(plane_radius(None, n)),
+            draw_order=plane_draw_order("desired", None, n)), static=True, strict=True)
         for scenario, record, end_points in zip(self.scenarios, records, self.end_points, strict=True):
             root, controller = case_path(scenario), scenario.controller_name
+            rank = self.ranks[controller]
             rec.log(f"{root}/info", rr.TextDocument(_info_markdown(record), media_type="text/markdown"),
                     rr.AnyValues(**_info_values(record)), static=True, strict=True)
             actual = rr.LineStrips2D([np.concatenate(end_points)], colors=[controller_color(controller)],
-                                     radii=rr.Radius.ui_points(0.75), labels=[controller_label(controller)])
+                                     radii=rr.Radius.ui_points(plane_radius(rank, n)),
+                                     draw_order=plane_draw_order("actual", rank, n))
             rec.log(f"{root}/plane/actual", actual, static=True, strict=True)
 
     def series(self, entity: str, name: str, controller: str, index: Any, values: np.ndarray) -> None:
@@ -250,21 +266,18 @@ class RecordingLog:
         self.rec.send_columns(entity, indexes=[index], columns=rr.Scalars.columns(scalars=values), strict=True)
 
     def style(self, name: str, controller: str) -> Any:
-        """The legend, colours and widths of a scalar entity (built once per file)."""
+        """The legend names and colours of a scalar entity (built once per file); the layout's views
+        set the widths and which series they show."""
         import rerun as rr
 
         if (name, controller) not in self.styles:
-            names, _ = SCALAR_ENTITIES.get(name, (("shoulder desired", "elbow desired"), None))
-            if name == "track_error_mm":
-                colors, widths = [controller_color(controller)], [1.5]
-            elif name in TRUTHS:
-                colors, widths = list(TRUTH_COLORS), [3.5, 3.5]
-            else:
-                colors, widths = [controller_color(controller), elbow_color(controller)], [1.2, 1.2]
-            label = controller_label(controller) if controller else ""
-            legend = [n.replace("{C}", label) for n in names]
-            self.styles[name, controller] = rr.SeriesLines(names=legend, colors=colors, widths=widths)
+            names = series_names(name, controller)
+            self.styles[name, controller] = rr.SeriesLines(
+                names=list(names), colors=list(series_colors(name, controller)), widths=[SERIES_WIDTH] * len(names))
         return self.styles[name, controller]
+
+
+SERIES_WIDTH = 2.0  # [ui points] of a scalar series outside the layout's views
 
 
 class TimeColumns:
