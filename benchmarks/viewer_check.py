@@ -22,8 +22,8 @@ screenshot as FIGURES/viewer_{n}_{tab}.png and checks it against the layout
   and the paths are inside.
 
 Exits 1 with one line per failure. Ends only what it started (its X server and its viewer,
-each by the id of the process group it started). Needs the Debian packages of
-/work/shared/notes/VIEWER.md (xvfb, xdotool, imagemagick, mesa-vulkan-drivers, ...).
+each by the id of the process group it started). Needs Pillow (it comes with the `plot` extra)
+and the Debian packages .ci/run installs (xvfb, xdotool, imagemagick, mesa-vulkan-drivers, ...).
 """
 
 from __future__ import annotations
