@@ -196,6 +196,7 @@ class BatchRun:
             end_point_desired=ref.end_point[s], error_m=recorder.error[s],
             current_a=recorder.current[i], torque_measured_nm=recorder.torque[i],
             disturbance_estimate_nm=recorder.estimate[i], inertia_estimate=recorder.inertia[i],
+            acceleration_measured=recorder.seen_qdd[i], torque_seen_nm=recorder.seen_torque[i],
         )
 
     def _results(self, errors: ErrorAccumulator, diverged_step: np.ndarray, peak_current_a: np.ndarray,
@@ -367,6 +368,8 @@ class _Recording:
         kernel, recorder = self.kernel, self.recorder
         for arms, controller in self.controllers:
             recorder.signals(k, arms, controller)
+        if kernel.chain is not None:
+            recorder.measurement(k, kernel.chain.qdd, kernel.chain.torque)
         recorder.step(k, kernel.ctrl, kernel.torque_measured, kernel.q, kernel.qd, kernel.error)
 
     def finish(self) -> None:

@@ -28,6 +28,8 @@ class Traces:
     torque_measured_nm: np.ndarray  # (T, 2) [N m] the torque sensor read during each step
     disturbance_estimate_nm: np.ndarray | None  # (T, 2) the controller's Td*; None if it exposes none
     inertia_estimate: np.ndarray | None  # (T, 2) the controller's IN [kg m^2]; None if it exposes none
+    acceleration_measured: np.ndarray | None = None  # (T, 2) [rad/s^2] what the controller saw; None: ideal sensors
+    torque_seen_nm: np.ndarray | None = None  # (T, 2) [N m] the torque it saw; None: ideal sensors
 
 
 @dataclass(frozen=True)
@@ -56,6 +58,8 @@ class TraceBlock:
     torque_measured_nm: np.ndarray  # (I, n, 2) [N m]
     disturbance_estimate_nm: np.ndarray  # (I, n, 2) the controllers' Td*; NaN where one exposes none
     inertia_estimate: np.ndarray  # (I, n, 2) the controllers' IN [kg m^2]; NaN where one exposes none
+    acceleration_measured: np.ndarray  # (I, n, 2) [rad/s^2] what the controllers saw; NaN with ideal sensors
+    torque_seen_nm: np.ndarray  # (I, n, 2) [N m] the joint torque they saw; NaN with ideal sensors
 
 
 BlockCallback = Callable[[TraceBlock], None]
@@ -72,6 +76,9 @@ class TraceRecorder:
         self.torque = np.zeros((n_steps, n, 2))
         self.estimate = np.full((n_steps, n, 2), np.nan)
         self.inertia = np.full((n_steps, n, 2), np.nan)
+        self.seen_qdd = np.full((n_steps, n, 2), np.nan)  # the sensor chain's output, when there is one
+        self.seen_torque = np.full((n_steps, n, 2), np.nan)
+        self.has_chain = False
         self.has_signals = np.zeros(n, dtype=bool)
         for arms, controller in controllers:
             self.has_signals[arms] = bool(controller.signals_exposed)
@@ -84,6 +91,11 @@ class TraceRecorder:
         """Step k's inputs and the state it reached (k+1). The sensor read during step k is what it applied."""
         self.current[k], self.torque[k], self.q[k + 1], self.qd[k + 1], self.error[k + 1] = (
             current, torque_measured, q, qd, error)
+
+    def measurement(self, k: int, qdd: np.ndarray, torque: np.ndarray) -> None:
+        """What the controllers saw at step k (the sensor chain's acceleration and torque, held between instants)."""
+        self.seen_qdd[k], self.seen_torque[k] = qdd, torque
+        self.has_chain = True
 
     def signals(self, k: int, arms: slice, controller: Controller) -> None:
         """The signals the controller exposes after its call at step k."""
@@ -107,4 +119,6 @@ class TraceRecorder:
             torque_measured_nm=self.torque[:, arm],
             disturbance_estimate_nm=self.estimate[:, arm] if afc else None,
             inertia_estimate=self.inertia[:, arm] if afc else None,
+            acceleration_measured=self.seen_qdd[:, arm] if self.has_chain else None,
+            torque_seen_nm=self.seen_torque[:, arm] if self.has_chain else None,
         )
