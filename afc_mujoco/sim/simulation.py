@@ -205,7 +205,8 @@ class BatchRun:
         sorted_results = []
         for arm, scenario in enumerate(self.scenarios):
             stable = diverged_step[arm] < 0
-            traces = recorder.traces(arm, self.reference, self.kinematics) if recorder else None
+            traces = recorder.traces(arm, self.reference, self.kinematics, measured=not scenario.sensors.ideal) \
+                if recorder else None
             sorted_results.append(ScenarioResult(
                 scenario=scenario,
                 stable=bool(stable),

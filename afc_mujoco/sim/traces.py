@@ -105,7 +105,8 @@ class TraceRecorder:
         if "inertia_estimate_kgm2" in signals:
             self.inertia[k, arms] = signals["inertia_estimate_kgm2"]
 
-    def traces(self, arm: int, ref: JointReference, kinematics: TwoLinkKinematics) -> Traces:
+    def traces(self, arm: int, ref: JointReference, kinematics: TwoLinkKinematics, *, measured: bool) -> Traces:
+        """The traces of one arm; measured: whether its sensors are not ideal (what it saw differs from the truth)."""
         afc = self.has_signals[arm]
         return Traces(
             time_s=ref.time_s,
@@ -119,6 +120,6 @@ class TraceRecorder:
             torque_measured_nm=self.torque[:, arm],
             disturbance_estimate_nm=self.estimate[:, arm] if afc else None,
             inertia_estimate=self.inertia[:, arm] if afc else None,
-            acceleration_measured=self.seen_qdd[:, arm] if self.has_chain else None,
-            torque_seen_nm=self.seen_torque[:, arm] if self.has_chain else None,
+            acceleration_measured=self.seen_qdd[:, arm] if measured and self.has_chain else None,
+            torque_seen_nm=self.seen_torque[:, arm] if measured and self.has_chain else None,
         )
