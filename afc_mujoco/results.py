@@ -23,6 +23,8 @@ class OutputError(AfcMujocoError, OSError):
 
 def prepare_output_dir(path: Path) -> Path:
     """Create the output folder if needed and check that it can be written; raise OutputError if not."""
+    if path.exists() and not path.is_dir():
+        raise OutputError(f"output folder '{path}' is a file, not a folder")
     try:
         path.mkdir(parents=True, exist_ok=True)
         with tempfile.NamedTemporaryFile(dir=path, prefix=".write-check-"):
@@ -52,15 +54,18 @@ def create_temporary(path: Path, what: str = "file") -> Path:
 def write_atomic(path: Path, write: Any, *, binary: bool = False) -> None:
     """Call write(file) on a temporary file beside path, then rename it to path.
 
-    A failure or interruption leaves no file under the final name.
+    A failure or interruption leaves no file under the final name; an OSError (a full disk) is
+    raised as OutputError.
     """
     temporary = create_temporary(path)
     try:
         with open(temporary, "wb" if binary else "w", encoding=None if binary else "utf-8") as file:
             write(file)
         os.replace(temporary, path)
-    except BaseException:
+    except BaseException as error:
         temporary.unlink(missing_ok=True)
+        if isinstance(error, OSError):  # a full disk, a folder in the way, ...
+            raise OutputError(f"cannot write '{path}': {error.strerror or error}") from None
         raise
 
 
