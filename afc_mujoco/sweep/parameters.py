@@ -45,6 +45,7 @@ from afc_mujoco.arms.model import nominal_payload_mass_kg
 from afc_mujoco.controllers import CONTROLLERS
 from afc_mujoco.disturbances import DISTURBANCES
 from afc_mujoco.errors import AfcMujocoError
+from afc_mujoco.limits import check_steps
 from afc_mujoco.parameters import ParameterInfo, parameters_of
 from afc_mujoco.sensors.settings import PRESETS, ActuatorSettings, SensorSettings
 from afc_mujoco.sim.scenario import Scenario, SimulationSettings
@@ -165,10 +166,12 @@ def varying(points: Sequence[Point]) -> list[str]:
 
 
 def build_scenario(point: Point) -> Scenario:
-    """The Scenario of a point (raises AfcMujocoError on a value out of its domain)."""
+    """The Scenario of a point (raises AfcMujocoError on a value out of its domain, or on more steps
+    than this machine could simulate: `limits.check_steps`)."""
     table = parameters()
     p = {**{n: q.default for n, q in table.items()}, **{k: v for k, v in point.items() if v is not None}}
     simulation = SimulationSettings(**{f.name: p[f.name] for f in dataclasses.fields(SimulationSettings)})
+    check_steps(simulation)  # a Scenario counts its steps in integers: 1e300 s at 1e-300 s would overflow
     controller = CONTROLLERS.get(str(p["controller"]))
     gains = controller.parameters(**{f.name: _typed(p[f"{controller.name}.{f.name}"])
                                      for f in dataclasses.fields(controller.parameters)})

@@ -29,6 +29,7 @@ import difflib
 import hashlib
 import itertools
 import json
+import math
 import tomllib
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -36,6 +37,7 @@ from pathlib import Path
 from typing import Any
 
 from afc_mujoco.errors import AfcMujocoError
+from afc_mujoco.limits import check_scenario_count
 from afc_mujoco.sweep.parameters import (
     ALIASES,
     Parameter,
@@ -89,7 +91,11 @@ class SweepSpec:
     figures: FigureSpec = field(default_factory=FigureSpec)
 
     def points(self) -> list[Point]:
-        """Every scenario's parameters, in grid order, without duplicates."""
+        """Every scenario's parameters, in grid order, without duplicates.
+
+        More combinations than `limits.MAX_SCENARIOS` are refused before any is built.
+        """
+        check_scenario_count(sum(math.prod(len(values) for _, values in grid.axes) for grid in self.grids))
         seen: dict[str, Point] = {}
         shared_used: set[str] = set()
         for grid in self.grids:
@@ -168,6 +174,8 @@ def _figures_from_toml(table: Any, where: str) -> FigureSpec:
         raise SweepError(f"{where}[figures] unknown key '{sorted(unknown)[0]}' (known: heatmap, line)")
     heatmaps: list[tuple[str, str]] = []
     raw = table.get("heatmap", [])
+    if not isinstance(raw, list):
+        raise SweepError(f"{where}[figures] heatmap must be a pair of parameter names or a list of pairs, got {raw!r}")
     pairs = [raw] if raw and all(isinstance(x, str) for x in raw) else raw
     for pair in pairs:
         if not (isinstance(pair, list) and len(pair) == 2 and all(isinstance(x, str) for x in pair)):
@@ -211,14 +219,26 @@ def _flat(table: dict[str, Any]) -> list[tuple[str, Any]]:
     return flat
 
 
+MAX_SPEC_BYTES = 1 << 20  # a sweep file is a few lines; anything larger is a mistake
+
+
 def load_spec_file(path: Path) -> SweepSpec:
     """A sweep specification from a TOML file (schema in the module docstring)."""
     where = f"sweep file '{path}': "
+    file = Path(path)
+    if file.exists() and not file.is_file():  # a folder, a pipe, /dev/zero
+        raise SweepError(f"{where}cannot read it: not a file")
     try:
-        data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
+        text = file.read_text(encoding="utf-8") if file.stat().st_size <= MAX_SPEC_BYTES else None
     except OSError as error:
         raise SweepError(f"{where}cannot read it: {error.strerror or error}") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as error:
+    except UnicodeDecodeError as error:
+        raise SweepError(f"{where}not valid TOML: {error}") from None
+    if text is None:
+        raise SweepError(f"{where}cannot read it: larger than {MAX_SPEC_BYTES >> 20} MB, which no sweep file is")
+    try:
+        data = tomllib.loads(text)
+    except (ValueError, RecursionError) as error:  # TOMLDecodeError, a 5000-digit integer, [[[[…]]]]
         raise SweepError(f"{where}not valid TOML: {error}") from None
     unknown = set(data) - {"grid", "figures"}
     if unknown:
