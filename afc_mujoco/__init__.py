@@ -15,13 +15,7 @@ The Python API (the README's "Python API" section has a runnable example):
 """
 
 from importlib import import_module
-from importlib.metadata import PackageNotFoundError, version
 from typing import Any
-
-try:
-    __version__ = version("afc-mujoco")
-except PackageNotFoundError:  # running from a source tree that was never installed
-    __version__ = "0.0.0+source"
 
 _EXPORTS = {
     "simulate": "afc_mujoco.sim.simulation", "ScenarioResult": "afc_mujoco.sim.simulation",
@@ -41,6 +35,13 @@ __all__ = ["__version__", *_EXPORTS]
 
 def __getattr__(name: str) -> Any:
     """The API's names, imported when first used (so that `import afc_mujoco` stays light)."""
+    if name == "__version__":  # importlib.metadata alone takes tens of ms: only when asked
+        from importlib.metadata import PackageNotFoundError, version
+
+        try:
+            return version("afc-mujoco")
+        except PackageNotFoundError:  # running from a source tree that was never installed
+            return "0.0.0+source"
     if name in _EXPORTS:
         return getattr(import_module(_EXPORTS[name]), name)
     raise AttributeError(f"module 'afc_mujoco' has no attribute '{name}'")

@@ -1,5 +1,5 @@
 """`python -m afc_mujoco` is the `afc-mujoco` command."""
 
-from afc_mujoco.cli.app import main
+from afc_mujoco.cli.entry import main
 
 main()

@@ -1,6 +1,7 @@
 """The one base class of every error a user can cause (bad option, file, folder or part name).
 
-The command line prints any `AfcMujocoError` as one line on stderr and exits with code 2.
+The command line prints any `AfcMujocoError` as one line on stderr and exits with code 2, and an
+`Interrupted` (Ctrl-C, with what was kept) as one line and exit code 130.
 """
 
 from __future__ import annotations
@@ -12,3 +13,7 @@ class AfcMujocoError(Exception):
 
 class PartError(AfcMujocoError, ValueError):
     """An unknown controller or disturbance, or a part that cannot be loaded or built."""
+
+
+class Interrupted(Exception):
+    """Ctrl-C stopped a command: the message says what was kept and how to go on."""
