@@ -18,6 +18,7 @@ import pytest
 from afc_mujoco.arms.model import ArmVariant, build_batch
 from afc_mujoco.controllers import CONTROLLERS, AFCGains
 from afc_mujoco.controllers.dynamics import DynamicsModel
+from afc_mujoco.outputs import FolderTaken
 from afc_mujoco.sim.scenario import INTEGRATORS, Scenario, SimulationSettings
 from afc_mujoco.sim.simulation import simulate
 from afc_mujoco.sweep.executors import Batch, LocalExecutor, plan_batches, run_batch
@@ -218,11 +219,16 @@ def test_plan_groups_by_settings_caps_the_size_and_feeds_every_worker():
         assert len({s.simulation for s in batch.scenarios}) == 1
     assert [len(b.indices) for b in batches] == [14, 13, 13, 14, 13, 13]
     assert plan_batches(scenarios, batch_size=16, workers=2) == batches  # deterministic
-    # fewer batches than workers: split further, keeping at least 16 arms per batch
-    one_step = scenarios[0::2]  # the 40 at 1 ms
-    assert [len(b.indices) for b in plan_batches(one_step, batch_size=256, workers=2)] == [20, 20]
-    assert [len(b.indices) for b in plan_batches(one_step[:20], batch_size=256, workers=2)] == [20]
-    assert [len(b.indices) for b in plan_batches(one_step, batch_size=256, workers=1)] == [40]
+    # fewer batches than workers: split further, keeping at least 4 arms per batch ...
+    assert [len(b.indices) for b in plan_batches(scenarios[:16], workers=4)] == [4, 4, 4, 4]  # 8 at 1 ms, 8 at 2
+    assert [len(b.indices) for b in plan_batches(scenarios[:14], workers=4)] == [7, 7]
+    # ... and a lone batch only when a second core saves more than starting it takes
+    long = scenarios_of(build_spec(params=["afc.c=0.2:1.0:16", "duration_s=100"]).points())
+    assert [len(b.indices) for b in plan_batches(long, workers=2)] == [8, 8]
+    assert [len(b.indices) for b in plan_batches(long, workers=1)] == [16]
+    ten_s = scenarios_of(build_spec(params=["afc.c=0.2:1.0:16", "duration_s=10"]).points())
+    assert [len(b.indices) for b in plan_batches(ten_s, workers=2)] == [16]
+    assert [len(b.indices) for b in plan_batches(long[:7], workers=2)] == [7]  # parts of 3 arms: too few
 
 
 # --- payload and the controller's model --------------------------------------------------------
@@ -432,7 +438,7 @@ def test_interrupt_keeps_finished_batches_and_resume_finishes_only_the_rest(tmp_
     assert partial["complete"] is False and partial["scenarios_done"] == 6
     assert partial["missing_indices"] == list(range(6, 12))
     assert len((out / "results.csv").read_text().splitlines()) == 1 + 6
-    with pytest.raises(SweepError, match="already holds a sweep: add --resume"):
+    with pytest.raises(FolderTaken, match="already holds a sweep .*: add --resume"):
         run_sweep(spec, out, executor=LocalExecutor(1), batch_size=3)
 
     second = InterruptAfter(99)
@@ -522,7 +528,8 @@ def test_figures_of_parameters_not_swept_are_reported_not_fatal(tmp_path):
     spec = build_spec(params=["afc.c=0.5,0.8", SHORT], heatmaps=["afc.c,timestep_s"])
     outcome = run_sweep(spec, tmp_path, executor=LocalExecutor(1))
     assert outcome.complete and outcome.figures == ()
-    assert outcome.figure_note == "heat map: 'timestep_s' is not swept (swept: afc.c)"
+    assert outcome.figure_notes == ("no heatmap_afc.c_timestep_s.png: heat map: 'timestep_s' is not swept "
+                                    "(swept: afc.c)",)
 
 
 def test_batch_objects_report_their_arm_steps():

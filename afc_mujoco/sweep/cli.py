@@ -13,9 +13,10 @@ from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
+from afc_mujoco.limits import local_workers
 from afc_mujoco.sweep.executors import DEFAULT_BATCH_SIZE, DaskExecutor, LocalExecutor
 from afc_mujoco.sweep.parameters import SweepError, parameter_table
-from afc_mujoco.sweep.run import PlainProgress, RichProgress, SweepInterrupted, SweepProgress, run_sweep
+from afc_mujoco.sweep.run import PlainProgress, RichProgress, SweepProgress, run_sweep
 from afc_mujoco.sweep.spec import build_spec
 
 
@@ -37,7 +38,7 @@ def sweep(
     out: Annotated[Path, typer.Option("--out", help="Folder for plan.json, batches/, results.csv/.json, "
                                        "timings.json and figures/.")] = Path("results/sweep"),
     workers: Annotated[int, typer.Option("--workers", min=1, help="Worker processes (local) or "
-                                          "workers of the local Dask cluster.")] = _WORKERS,
+                                          "workers of the local Dask cluster; at most one per core.")] = _WORKERS,
     batch_size: Annotated[int, typer.Option("--batch-size", min=1, help="At most this many scenarios "
                                              "per MuJoCo model.")] = DEFAULT_BATCH_SIZE,
     executor: Annotated[ExecutorName, typer.Option(
@@ -68,22 +69,22 @@ def sweep(
     spec = build_spec(spec_file, param or (), heatmaps=heatmap or (), lines=line or ()) \
         if given or not resume else None
     wanted = build_spec(heatmaps=heatmap or (), lines=line or ()).figures if (heatmap or line) else None
+    if scheduler is None:  # this machine's processes: no more than its cores
+        workers, note = local_workers(workers)
+        if note:
+            print(f"afc-mujoco: {note}", file=sys.stderr)
     runner = DaskExecutor(scheduler, workers) if executor is ExecutorName.dask or scheduler else LocalExecutor(workers)
     progress: SweepProgress = RichProgress() if sys.stderr.isatty() else PlainProgress(sys.stderr)
-    try:
-        outcome = run_sweep(spec, out, executor=runner, batch_size=batch_size, resume=resume, overwrite=overwrite,
-                            progress=progress, draw=figures, figures=spec.figures if spec else wanted)
-    except SweepInterrupted as stop:
-        print(f"afc-mujoco: {stop}", file=sys.stderr)
-        raise typer.Exit(code=130) from None
+    outcome = run_sweep(spec, out, executor=runner, batch_size=batch_size, resume=resume, overwrite=overwrite,
+                        progress=progress, draw=figures, figures=spec.figures if spec else wanted)
     unstable = outcome.scenarios_done - outcome.scenarios_stable
     say = lambda text: console.print(text, soft_wrap=True, highlight=False, markup=False)  # noqa: E731
     say(f"wrote {outcome.out / 'results.csv'} and results.json: {outcome.scenarios_total} scenarios, "
         f"{outcome.scenarios_stable} stable, {unstable} unstable")
     for path in outcome.figures:
         say(f"wrote {path}")
-    if outcome.figure_note:
-        say(f"no figures: {outcome.figure_note}")
+    for note in outcome.figure_notes:
+        say(note)
     rate = outcome.arm_steps_run / outcome.wall_time_s / 1e6 if outcome.wall_time_s > 0 else 0.0
     plural = "s" if runner.workers != 1 else ""
     say(f"ran {outcome.batches_run} of {outcome.batches_total} batches in {outcome.wall_time_s:.1f} s wall "

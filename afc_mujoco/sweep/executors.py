@@ -28,11 +28,17 @@ from typing import Any, Protocol
 from afc_mujoco.controllers import CONTROLLERS
 from afc_mujoco.disturbances import DISTURBANCES
 from afc_mujoco.errors import AfcMujocoError
+from afc_mujoco.mujoco_warnings import silence_mujoco_warnings
 from afc_mujoco.sim.scenario import Scenario
 from afc_mujoco.sim.simulation import ScenarioResult, simulate
 
 DEFAULT_BATCH_SIZE = 256  # arms per MuJoCo model: per-step Python costs are spread over many arms
-MIN_SPLIT_ARMS = 16  # a batch is split to feed idle workers only while its parts keep this many arms
+MIN_SPLIT_ARMS = 4  # a batch is split to feed idle workers only while its parts keep this many arms
+# A batch of n arms costs about (36 + 3.3 n) µs per step on a 2-core machine (16 and 8 arms, 100 s,
+# RK4 at 1 ms): moving an arm-step to another core saves ARM_STEP_S; starting the pool of worker
+# processes (spawn, imports) costs WORKER_START_S, so a lone batch is cut only when that saves more.
+ARM_STEP_S = 3.3e-6
+WORKER_START_S = 1.0
 
 ProgressCallback = Callable[[int], None]
 ResultCallback = Callable[["Batch", list[ScenarioResult]], None]
@@ -59,7 +65,10 @@ def plan_batches(scenarios: Sequence[Scenario], *, batch_size: int = DEFAULT_BAT
     Scenarios with equal simulation settings and path form a group (groups in order of first
     appearance, members in index order); each group is cut into equal contiguous parts of at
     most batch_size. While there are fewer batches than workers, the group with the largest
-    parts is cut once more, as long as its parts keep MIN_SPLIT_ARMS arms.
+    parts is cut once more, as long as its parts keep MIN_SPLIT_ARMS arms, and, when the sweep
+    would otherwise be one batch run in this process, as long as the cut saves more time than
+    the workers take to start (ARM_STEP_S per arm-step taken off the longest batch against
+    WORKER_START_S): a 16-scenario sweep of 100 s runs on two cores, one of 10 s on one.
     """
     if batch_size < 1:
         raise ValueError("batch_size must be at least 1")
@@ -72,11 +81,20 @@ def plan_batches(scenarios: Sequence[Scenario], *, batch_size: int = DEFAULT_BAT
     def part_cost(g: int) -> float:
         return len(members[g]) / parts[g] * scenarios[members[g][0]].simulation.n_steps
 
+    def saving_s(g: int) -> float:
+        """Time a further cut of group g takes off its longest part [s]."""
+        arms = len(members[g])
+        moved = math.ceil(arms / parts[g]) - math.ceil(arms / (parts[g] + 1))
+        return moved * scenarios[members[g][0]].simulation.n_steps * ARM_STEP_S
+
     while sum(parts) < workers:
         splittable = [g for g in range(len(members)) if len(members[g]) / (parts[g] + 1) >= MIN_SPLIT_ARMS]
         if not splittable:
             break
-        parts[max(splittable, key=part_cost)] += 1
+        chosen = max(splittable, key=part_cost)
+        if sum(parts) == 1 and saving_s(chosen) < WORKER_START_S:
+            break  # one batch in this process is done before a pool would have started
+        parts[chosen] += 1
     batches: list[Batch] = []
     for group, count in zip(members, parts, strict=True):
         size, extra = divmod(len(group), count)
@@ -92,6 +110,12 @@ def plan_batches(scenarios: Sequence[Scenario], *, batch_size: int = DEFAULT_BAT
 def run_batch(batch: Batch, progress: ProgressCallback | None = None) -> list[ScenarioResult]:
     """Simulate one batch (no traces); results in the batch's order."""
     return simulate(list(batch.scenarios), progress=progress)
+
+
+def _quiet_batch(batch: Batch) -> list[ScenarioResult]:
+    """run_batch on a Dask worker, with MuJoCo's warnings about diverging arms silenced there too."""
+    silence_mujoco_warnings()
+    return run_batch(batch)
 
 
 def largest_first(batches: Sequence[Batch]) -> list[Batch]:
@@ -122,9 +146,11 @@ def loaded_parts() -> tuple[tuple[str, ...], tuple[str, ...]]:
 
 def _worker_start(progress_queue: Any, parts: tuple[tuple[str, ...], tuple[str, ...]] = ((), ())) -> None:
     """Pool worker set-up: Ctrl-C is the parent's to handle; progress goes back through a queue; the
-    user's parts are loaded first, so that batches naming them can be unpickled."""
+    user's parts are loaded first, so that batches naming them can be unpickled; MuJoCo's warnings
+    about diverging arms are silenced, as in the command's own process."""
     global _progress_queue, _load_error
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    silence_mujoco_warnings()
     _progress_queue = progress_queue
     try:
         controllers, disturbances = parts
@@ -229,7 +255,7 @@ class DaskExecutor:
             try:
                 with Client(address, timeout=connect_timeout_s) as client:
                     threads = sum(client.nthreads().values())
-            except (OSError, TimeoutError) as error:
+            except Exception as error:  # a bad address is a ValueError, TypeError, ...; no answer an OSError
                 raise ClusterError(f"cannot reach the Dask scheduler '{address}': {error}") from None
             workers = workers if workers is not None else max(threads, 1)
         self.workers = workers if workers is not None else (os.cpu_count() or 1)
@@ -260,7 +286,7 @@ class DaskExecutor:
         futures: dict[Any, Batch] = {}
         try:
             run = uuid.uuid4().hex[:12]  # task keys unique on a scheduler shared with other sweeps
-            futures = {client.submit(run_batch, batch, key=f"afc-mujoco-{run}-batch-{batch.batch_id}",
+            futures = {client.submit(_quiet_batch, batch, key=f"afc-mujoco-{run}-batch-{batch.batch_id}",
                                      pure=False): batch for batch in largest_first(batches)}
             for future in as_completed(list(futures)):
                 batch = futures[future]

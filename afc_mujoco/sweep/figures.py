@@ -7,8 +7,15 @@
   other swept parameters (e.g. per controller and disturbance); an unstable scenario breaks its
   line and is marked with a cross, in the line's colour, in a strip labelled "unstable" above.
 
-With no figure asked for, a sweep draws a heat map of its first two numeric swept parameters,
-or a line plot of its only one. Needs matplotlib, the optional extra `plot`.
+A figure draws the scenarios its parameters apply to: a heat map of `afc.c` cannot show PD,
+whose scenarios have no c. What it leaves out is said in the figure's title and in the notes
+`draw_sweep_figures` returns (printed by the command), with the figure that would show it when
+there is one (`tdc.c` for TDC's c).
+
+With no figure asked for, a sweep draws a heat map of its first two numeric swept parameters
+(or a line plot of its only one), then one more for each swept controller that figure leaves
+out, over the numeric swept parameters that apply to that controller. Needs matplotlib, the
+optional extra `plot`.
 """
 
 from __future__ import annotations
@@ -16,10 +23,11 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from afc_mujoco.results import prepare_output_dir
+from afc_mujoco.results import prepare_output_dir, write_atomic
 from afc_mujoco.sweep.parameters import format_value, parameters
 from afc_mujoco.sweep.spec import FigureSpec
 
@@ -47,31 +55,95 @@ def load_rows(results_json: Path) -> tuple[list[dict[str, Any]], list[str]]:
     return rows, list(data["swept"])
 
 
+@dataclass(frozen=True)
+class SweepFigures:
+    """The figures drawn, and notes: what a figure leaves out, why one could not be drawn."""
+
+    paths: list[Path]
+    notes: list[str]
+
+
+def _figure_of(names: Sequence[str]) -> FigureSpec:
+    """A heat map of the first two names, a line plot of the only one, or nothing."""
+    if len(names) >= 2:
+        return FigureSpec(heatmaps=((names[0], names[1]),))
+    return FigureSpec(lines=(names[0],)) if names else FigureSpec()
+
+
+def _axes(spec: FigureSpec) -> list[tuple[str, ...]]:
+    return [*spec.heatmaps, *((x,) for x in spec.lines)]
+
+
+def _shows(rows: Sequence[dict[str, Any]], axes: Sequence[str]) -> list[dict[str, Any]]:
+    """The rows a figure over these parameters draws: those all of them apply to."""
+    return [r for r in rows if all(r.get(a) is not None for a in axes)]
+
+
+def _controllers(rows: Sequence[dict[str, Any]]) -> list[str]:
+    return list(dict.fromkeys(str(r.get("controller")) for r in rows))
+
+
 def default_figures(rows: Sequence[dict[str, Any]], swept: Sequence[str]) -> FigureSpec:
-    """A heat map of the first two numeric swept parameters, or a line plot of the only one."""
+    """The first two numeric swept parameters' figure, then one per controller that it leaves out."""
     numeric = [name for name in swept if parameters()[name].numeric]
-    if len(numeric) >= 2:
-        return FigureSpec(heatmaps=((numeric[0], numeric[1]),))
-    if len(numeric) == 1:
-        return FigureSpec(lines=(numeric[0],))
-    return FigureSpec()
+    chosen = _axes(_figure_of(numeric))
+    for controller in _controllers(rows):
+        own = [r for r in rows if str(r.get("controller")) == controller]
+        if any(_shows(own, axes) for axes in chosen):
+            continue
+        applying = [n for n in numeric if any(r.get(n) is not None for r in own)]
+        extra = _axes(_figure_of(applying))
+        chosen += [axes for axes in extra if axes not in chosen]
+    return FigureSpec(heatmaps=tuple(a for a in chosen if len(a) == 2),  # type: ignore[misc]
+                      lines=tuple(a[0] for a in chosen if len(a) == 1))
 
 
-def draw_sweep_figures(results_json: Path, spec: FigureSpec, out_dir: Path) -> list[Path]:
-    """Draw the figures of spec (or the default ones) from results.json into out_dir; their paths."""
+def left_out(rows: Sequence[dict[str, Any]], axes: Sequence[str]) -> str | None:
+    """What a figure over these parameters leaves out, by controller, e.g. '4 scenarios of pd (afc.c
+    does not apply to them; see tdc.c)'; None if it shows every row."""
+    missing = [r for r in rows if any(r.get(a) is None for a in axes)]
+    if not missing:
+        return None
+    parts = []
+    for controller in _controllers(missing):
+        own = [r for r in missing if str(r.get("controller")) == controller]
+        absent = [a for a in axes if any(r.get(a) is None for r in own)]
+        instead = [f"{controller}.{a.split('.', 1)[1]}" for a in absent if "." in a]
+        instead = [n for n in instead if any(r.get(n) is not None for r in own)]
+        see = f"; see {', '.join(instead)}" if instead else ""
+        count = f"{len(own)} scenario{'s' if len(own) != 1 else ''}"
+        parts.append(f"{count} of {controller} ({', '.join(absent)} does not apply to them{see})")
+    return "; ".join(parts)
+
+
+def draw_sweep_figures(results_json: Path, spec: FigureSpec, out_dir: Path) -> SweepFigures:
+    """Draw the figures of spec (or the default ones) from results.json into out_dir.
+
+    A figure that cannot be drawn (too many panels, a parameter not swept) is a note, not an
+    error; matplotlib missing is a FigureError.
+    """
     rows, swept = load_rows(results_json)
     if not spec.heatmaps and not spec.lines:
         spec = default_figures(rows, swept)
     if not spec.heatmaps and not spec.lines:
-        return []
+        return SweepFigures([], [])
     figure_class = _figure_class()
     out_dir = prepare_output_dir(out_dir)
-    written = []
-    for x, y in spec.heatmaps:
-        written.append(heatmap(figure_class, rows, swept, x, y, out_dir / f"heatmap_{x}_{y}.png"))
-    for x in spec.lines:
-        written.append(line_plot(figure_class, rows, swept, x, out_dir / f"line_{x}.png"))
-    return written
+    paths, notes = [], []
+    for axes in _axes(spec):
+        name = f"heatmap_{axes[0]}_{axes[1]}.png" if len(axes) == 2 else f"line_{axes[0]}.png"
+        omitted = left_out(rows, axes)
+        try:
+            if len(axes) == 2:
+                paths.append(heatmap(figure_class, rows, swept, axes[0], axes[1], out_dir / name, omitted))
+            else:
+                paths.append(line_plot(figure_class, rows, swept, axes[0], out_dir / name, omitted))
+        except FigureError as error:
+            notes.append(f"no {name}: {error}")
+            continue
+        if omitted:
+            notes.append(f"{name} leaves out {omitted}")
+    return SweepFigures(paths, notes)
 
 
 def _axis_values(rows: Sequence[dict[str, Any]], name: str) -> list[Any]:
@@ -84,7 +156,8 @@ def _facets(rows: Sequence[dict[str, Any]], names: Sequence[str]) -> list[tuple[
 
 
 def _facet_label(names: Sequence[str], values: Sequence[Any]) -> str:
-    return ", ".join(f"{n} = {format_value(v) or '-'}" for n, v in zip(names, values, strict=True))
+    """'controller = afc, afc.c = 0.5': the parameters of a panel or line that apply to it."""
+    return ", ".join(f"{n} = {format_value(v)}" for n, v in zip(names, values, strict=True) if v is not None)
 
 
 def _tick(value: Any) -> str:
@@ -119,13 +192,16 @@ def _distinct_labels(ticks: Sequence[float]) -> str:
 
 
 def _save(fig: Any, path: Path) -> Path:
-    fig.savefig(path, dpi=130, metadata={"Software": None})
+    write_atomic(path, lambda file: fig.savefig(file, format="png", dpi=130, metadata={"Software": None}), binary=True)
     return path
 
 
 def heatmap(figure_class: Any, rows: Sequence[dict[str, Any]], swept: Sequence[str], x: str, y: str,
-            path: Path) -> Path:
-    """One heat map of mean track error over (x, y), a panel per combination of the other swept parameters."""
+            path: Path, omitted: str | None = None) -> Path:
+    """One heat map of mean track error over (x, y), a panel per combination of the other swept parameters.
+
+    omitted: what it leaves out (`left_out`), said in its title.
+    """
     import numpy as np
     from matplotlib.colors import LogNorm
     from matplotlib.patches import Patch, Rectangle
@@ -136,8 +212,8 @@ def heatmap(figure_class: Any, rows: Sequence[dict[str, Any]], swept: Sequence[s
     for name in (x, y):
         if name not in swept:
             raise FigureError(f"heat map: '{name}' is not swept (swept: {', '.join(swept) or 'nothing'})")
-    others = [n for n in swept if n not in (x, y)]
-    rows = [r for r in rows if r[x] is not None and r[y] is not None]
+    rows = _shows(rows, (x, y))
+    others = [n for n in swept if n not in (x, y) and any(r[n] is not None for r in rows)]
     facets = _facets(rows, others)
     if len(facets) > MAX_PANELS:
         raise FigureError(f"heat map {x} x {y} would need {len(facets)} panels (one per value of "
@@ -187,19 +263,29 @@ def heatmap(figure_class: Any, rows: Sequence[dict[str, Any]], swept: Sequence[s
         bar.ax.yaxis.set_minor_formatter(FuncFormatter(lambda v, _: ""))
     fig.legend(handles=[Patch(facecolor="0.82", edgecolor="0.45", hatch="xx", label="unstable")],
                loc="outside lower center", frameon=False, fontsize=9)
+    _say_omitted(fig, omitted)
     return _save(fig, path)
 
 
-def line_plot(figure_class: Any, rows: Sequence[dict[str, Any]], swept: Sequence[str], x: str, path: Path) -> Path:
-    """Mean track error against x, one line per combination of the other swept parameters."""
+def _say_omitted(fig: Any, omitted: str | None) -> None:
+    if omitted:
+        fig.suptitle(f"not shown: {omitted}", fontsize=8, color="0.3", wrap=True)
+
+
+def line_plot(figure_class: Any, rows: Sequence[dict[str, Any]], swept: Sequence[str], x: str, path: Path,
+              omitted: str | None = None) -> Path:
+    """Mean track error against x, one line per combination of the other swept parameters.
+
+    omitted: what it leaves out (`left_out`), said in its title.
+    """
     if x not in swept:
         raise FigureError(f"line plot: '{x}' is not swept (swept: {', '.join(swept) or 'nothing'})")
     if not parameters()[x].numeric:
         raise FigureError(f"line plot: '{x}' is not numeric; use it in a heat map instead")
     from matplotlib.ticker import FuncFormatter, LogLocator
 
-    others = [n for n in swept if n != x]
-    rows = [r for r in rows if r[x] is not None]
+    rows = _shows(rows, (x,))
+    others = [n for n in swept if n != x and any(r[n] is not None for r in rows)]
     series = _facets(rows, others)
     if len(series) > MAX_LINES:
         raise FigureError(f"line plot of {x} would need {len(series)} lines (one per value of "
@@ -235,4 +321,5 @@ def line_plot(figure_class: Any, rows: Sequence[dict[str, Any]], swept: Sequence
     ax.yaxis.set_minor_formatter(FuncFormatter(lambda v, _: ""))
     ax.grid(True, which="both", lw=0.3, alpha=0.5)
     ax.legend(fontsize=8, frameon=False, loc="best")
+    _say_omitted(fig, omitted)
     return _save(fig, path)

@@ -10,6 +10,11 @@
 | `figures/*.png`             | heat maps and line plots of the mean track error (extra `plot`) |
 | `INCOMPLETE`                | present while batches are missing (after Ctrl-C or a failure), with the command that finishes the sweep |
 
+The folder holds this one sweep (`outputs`): it is locked while the sweep runs, a folder holding
+another run (a sweep, a bench) is refused unless --resume (the same sweep) or --overwrite (whose
+old files are removed first), and a sweep too large for the machine (`limits`) is refused before
+anything is written.
+
 `results.csv` and `results.json` hold nothing time-dependent: the same sweep gives byte-identical
 files, whether it ran in one go, was interrupted and resumed, or ran on a cluster. After an
 interruption they hold every finished scenario and say `complete: false`; `--resume` runs only
@@ -29,8 +34,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol, TextIO
 
-from afc_mujoco.errors import AfcMujocoError
-from afc_mujoco.results import case_record, prepare_output_dir, versions, write_atomic, write_json
+from afc_mujoco.errors import AfcMujocoError, Interrupted
+from afc_mujoco.limits import check_sweep, steps
+from afc_mujoco.outputs import OutputFolder
+from afc_mujoco.results import case_record, versions, write_atomic, write_json
 from afc_mujoco.sim.metrics import TrackingMetrics
 from afc_mujoco.sim.simulation import ScenarioResult
 from afc_mujoco.sweep.executors import DEFAULT_BATCH_SIZE, Batch, Executor, plan_batches
@@ -75,19 +82,45 @@ class Plan:
         }
 
     @classmethod
-    def from_json(cls, data: dict[str, Any]) -> Plan:
-        if data.get("format") != PLAN_FORMAT:
-            raise SweepError(f"plan.json is not a {PLAN_FORMAT} file")
-        figures = data.get("figures", {})
+    def from_json(cls, data: Any) -> Plan:
+        """The plan a plan.json holds; SweepError if it is of another shape or was changed by hand."""
+        if not isinstance(data, dict) or data.get("format") != PLAN_FORMAT:
+            raise SweepError(f"it is not a {PLAN_FORMAT} file")
+        stored, batches, figures = data.get("scenarios"), data.get("batches"), data.get("figures", {})
+        if not (isinstance(stored, list) and all(isinstance(point, dict) for point in stored)):
+            raise SweepError("its scenarios are not a list of parameter tables")
+        if not (isinstance(batches, list) and all(isinstance(b, list) and b and all(_is_int(i) for i in b)
+                                                  for b in batches)
+                and sorted(i for b in batches for i in b) == list(range(len(stored)))):
+            raise SweepError("its batches do not cut its scenarios into parts")
+        if not (isinstance(figures, dict) and _is_list_of(figures.get("heatmap", []), _is_pair)
+                and _is_list_of(figures.get("line", []), lambda x: isinstance(x, str))):
+            raise SweepError("its figures are not heat maps (pairs of names) and lines (names)")
         plan = cls(
-            points=_points(data["scenarios"]),
-            batches=[tuple(b) for b in data["batches"]],
+            points=_points(stored),
+            batches=[tuple(b) for b in batches],
             figures=FigureSpec(tuple(tuple(p) for p in figures.get("heatmap", [])),  # type: ignore[misc]
                                tuple(figures.get("line", []))),
         )
         if plan.fingerprint != data.get("fingerprint"):
-            raise SweepError("plan.json was changed by hand: its scenarios do not match its fingerprint")
+            raise SweepError("it was changed by hand: its scenarios do not match its fingerprint")
         return plan
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _is_number_or_none(value: Any) -> bool:
+    return value is None or (isinstance(value, int | float) and not isinstance(value, bool))
+
+
+def _is_pair(value: Any) -> bool:
+    return isinstance(value, list) and len(value) == 2 and all(isinstance(x, str) for x in value)
+
+
+def _is_list_of(value: Any, check: Any) -> bool:
+    return isinstance(value, list) and all(check(x) for x in value)
 
 
 def _points(stored: list[dict[str, Any]]) -> list[Point]:
@@ -97,7 +130,7 @@ def _points(stored: list[dict[str, Any]]) -> list[Point]:
             if point.get("controller") is not None:
                 controller_part(str(point["controller"]))
     except AfcMujocoError as error:
-        raise SweepError(f"plan.json names a controller that cannot be loaded: {error}") from None
+        raise SweepError(f"it names a controller that cannot be loaded: {error}") from None
     return [dict(point) for point in stored]
 
 
@@ -118,20 +151,13 @@ class RunFolder:
             raise SweepError(f"no sweep to resume in '{self.path}' (it has no plan.json)")
         try:
             return Plan.from_json(json.loads(self.plan_file.read_text(encoding="utf-8")))
-        except (ValueError, KeyError, TypeError) as error:
+        except SweepError as error:
+            raise SweepError(f"cannot resume from '{self.plan_file}': {error}") from None
+        except (OSError, ValueError) as error:  # not JSON
             raise SweepError(f"cannot read '{self.plan_file}': {error}") from None
 
     def start(self, plan: Plan) -> None:
-        """Clear what an earlier sweep left here and write the new plan."""
-        for name in ("results.csv", "results.json", "timings.json"):
-            (self.path / name).unlink(missing_ok=True)
-        if self.batch_dir.is_dir():
-            for old in self.batch_dir.glob("batch-*.json"):
-                old.unlink()
-        figure_dir = self.path / "figures"
-        if figure_dir.is_dir():
-            for old in figure_dir.glob("*.png"):
-                old.unlink()
+        """Write the new plan into a folder that holds no other run (`OutputFolder.claim`)."""
         self.batch_dir.mkdir(exist_ok=True)
         self.mark_incomplete()
         write_json(self.plan_file, plan.to_json())
@@ -161,12 +187,25 @@ class RunFolder:
                 continue
             try:
                 data = json.loads(path.read_text(encoding="utf-8"))
-            except ValueError:
+            except (OSError, ValueError):
                 continue
-            if (data.get("fingerprint") == plan.fingerprint and tuple(data.get("indices", ())) == indices
-                    and [r.get("index") for r in data.get("results", [])] == list(indices)):
+            if (isinstance(data, dict) and data.get("fingerprint") == plan.fingerprint
+                    and data.get("indices") == list(indices) and _are_records(data.get("results"), indices)):
                 done[batch_id] = data["results"]
         return done
+
+
+def _are_records(results: Any, indices: tuple[int, ...]) -> bool:
+    """Whether a batch file's results are `result_record`s of these indices (else the batch runs again)."""
+    if not (isinstance(results, list) and len(results) == len(indices)):
+        return False
+    for record, index in zip(results, indices, strict=True):
+        if not (isinstance(record, dict) and record.get("index") == index and isinstance(record.get("stable"), bool)
+                and all(_is_number_or_none(record.get(name)) for name in (*METRICS[1:], "peak_current_a"))):
+            return False
+        if record["stable"] != all(record.get(name) is not None for name in METRICS[2:]):
+            return False
+    return True
 
 
 def result_record(index: int, result: ScenarioResult) -> dict[str, Any]:
@@ -225,9 +264,13 @@ def write_results(out: Path, plan: Plan, scenarios: Sequence[Any], records: dict
 
 
 class SweepProgress(Protocol):
-    """What a sweep reports while it runs (all calls from the calling thread)."""
+    """What a sweep reports while it runs (all calls from the calling thread).
 
-    def start(self, *, arm_steps: int, scenarios: int, scenarios_done: int, batches: int,
+    start's counts are of the whole sweep, with what earlier invocations finished (`*_done`),
+    so that a resumed sweep counts batches, scenarios and arm-steps alike.
+    """
+
+    def start(self, *, arm_steps: int, arm_steps_done: int, scenarios: int, scenarios_done: int, batches: int,
               batches_done: int, executor: str, workers: int) -> None: ...
 
     def advance(self, arm_steps: int) -> None: ...
@@ -235,6 +278,16 @@ class SweepProgress(Protocol):
     def batch_done(self, scenarios: int) -> None: ...
 
     def close(self) -> None: ...
+
+
+def start_line(*, arm_steps: int, arm_steps_done: int, scenarios: int, scenarios_done: int, batches: int,
+               batches_done: int, executor: str, workers: int) -> str:
+    """What a sweep is about to run, each count as 'to run of total'; and why workers stay idle, if some do."""
+    todo = batches - batches_done
+    idle = (f", {todo} busy: too small a sweep to gain from cutting it further" if 0 < todo < workers else "")
+    return (f"sweep: {scenarios - scenarios_done} of {scenarios} scenarios to run, in {todo} of {batches} batches, "
+            f"{arm_steps - arm_steps_done:,} of {arm_steps:,} arm-steps, {executor} executor, "
+            f"{workers} worker{'s' if workers != 1 else ''}{idle}")
 
 
 class NoProgress:
@@ -260,18 +313,19 @@ class PlainProgress:
         self.stream = stream or sys.stderr
         self.every_s = every_s
 
-    def start(self, *, arm_steps: int, scenarios: int, scenarios_done: int, batches: int,
+    def start(self, *, arm_steps: int, arm_steps_done: int, scenarios: int, scenarios_done: int, batches: int,
               batches_done: int, executor: str, workers: int) -> None:
-        self.total, self.steps = max(arm_steps, 1), 0
+        self.total, self.steps, self.steps_run = max(arm_steps, 1), arm_steps_done, 0
         self.scenarios, self.scenarios_done = scenarios, scenarios_done
         self.batches, self.batches_done = batches, batches_done
         self.started = self.last = time.perf_counter()
-        todo = batches - batches_done
-        self._print(f"sweep: {scenarios - scenarios_done} of {scenarios} scenarios to run in {todo} batches, "
-                    f"{arm_steps:,} arm-steps, {executor} executor, {workers} workers")
+        self._print(start_line(arm_steps=arm_steps, arm_steps_done=arm_steps_done, scenarios=scenarios,
+                               scenarios_done=scenarios_done, batches=batches, batches_done=batches_done,
+                               executor=executor, workers=workers))
 
     def advance(self, arm_steps: int) -> None:
         self.steps += arm_steps
+        self.steps_run += arm_steps
         if time.perf_counter() - self.last >= self.every_s:
             self._status()
 
@@ -284,7 +338,8 @@ class PlainProgress:
         self.last = now = time.perf_counter()
         elapsed = now - self.started
         fraction = min(self.steps / self.total, 1.0)
-        eta = f", ETA {elapsed / fraction - elapsed:.0f} s" if 0 < fraction < 1 else ""
+        left = self.total - self.steps
+        eta = f", ETA {elapsed * left / self.steps_run:.0f} s" if self.steps_run > 0 and left > 0 else ""
         self._print(f"sweep: {self.batches_done}/{self.batches} batches, {self.scenarios_done}/{self.scenarios} "
                     f"scenarios, {100 * fraction:.0f} %, {elapsed:.0f} s elapsed{eta}")
 
@@ -302,7 +357,7 @@ class RichProgress:
         self.console = console
         self.progress: Any = None
 
-    def start(self, *, arm_steps: int, scenarios: int, scenarios_done: int, batches: int,
+    def start(self, *, arm_steps: int, arm_steps_done: int, scenarios: int, scenarios_done: int, batches: int,
               batches_done: int, executor: str, workers: int) -> None:
         from rich.console import Console
         from rich.progress import (
@@ -318,16 +373,17 @@ class RichProgress:
         self.started = time.perf_counter()
         self.steps = 0
         self.scenarios, self.scenarios_done = scenarios, scenarios_done
-        self.console.print(f"sweep: {scenarios - scenarios_done} of {scenarios} scenarios in "
-                           f"{batches - batches_done} batches, {arm_steps:,} arm-steps, "
-                           f"{executor} executor, {workers} workers")
+        self.console.print(start_line(arm_steps=arm_steps, arm_steps_done=arm_steps_done, scenarios=scenarios,
+                                      scenarios_done=scenarios_done, batches=batches, batches_done=batches_done,
+                                      executor=executor, workers=workers), markup=False, highlight=False)
         self.progress = Progress(
             TextColumn("[bold]sweep"), BarColumn(), TaskProgressColumn(),
             TextColumn("{task.fields[scenarios]} scenarios"), TextColumn("{task.fields[rate]}"),
             TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(), console=self.console,
         )
         self.progress.start()
-        self.task = self.progress.add_task("sweep", total=max(arm_steps, 1), scenarios=self._done(), rate="")
+        self.task = self.progress.add_task("sweep", total=max(arm_steps, 1), completed=arm_steps_done,
+                                           scenarios=self._done(), rate="")
 
     def _done(self) -> str:
         return f"{self.scenarios_done}/{self.scenarios}"
@@ -365,10 +421,10 @@ class SweepOutcome:
     arm_steps_run: int
     wall_time_s: float
     figures: tuple[Path, ...] = ()
-    figure_note: str | None = None
+    figure_notes: tuple[str, ...] = ()  # what the figures leave out, or why there are none
 
 
-class SweepInterrupted(Exception):
+class SweepInterrupted(Interrupted):
     """Ctrl-C during a sweep: every finished batch is on disk; outcome says how far it got."""
 
     def __init__(self, outcome: SweepOutcome) -> None:
@@ -398,28 +454,57 @@ def run_sweep(
     same.
     """
     progress = progress or NoProgress()
-    out = prepare_output_dir(out)
-    folder = RunFolder(out)
-    if resume:
-        plan = folder.load_plan()
-        if spec is not None and fingerprint(spec.points()) != plan.fingerprint:
-            raise SweepError(f"'{out}' holds a different sweep than the one given: drop the parameters to "
-                             "resume it as it was, or choose another --out")
-        scenarios = scenarios_of(plan.points)
-        if figures is not None and (figures.heatmaps or figures.lines):
-            plan = dataclasses.replace(plan, figures=figures)
-            write_json(folder.plan_file, plan.to_json())
-    else:
-        if spec is None:
-            raise SweepError("no sweep given: pass a TOML file and/or --param options")
-        if folder.has_plan() and not overwrite:
-            raise SweepError(f"'{out}' already holds a sweep: add --resume to finish it, or --overwrite to replace it")
-        points = spec.points()
-        scenarios = scenarios_of(points)
-        planned = plan_batches(scenarios, batch_size=batch_size, workers=executor.workers)
-        wanted = figures if figures is not None and (figures.heatmaps or figures.lines) else spec.figures
-        plan = Plan(points=points, batches=[b.indices for b in planned], figures=wanted)
-        folder.start(plan)
+    wanted = figures if figures is not None and (figures.heatmaps or figures.lines) else None
+    planned = None if resume else _new_plan(spec, executor=executor, batch_size=batch_size, figures=wanted)
+    with OutputFolder.open(out) as output:
+        folder = RunFolder(output.path)
+        if planned is None:
+            plan, scenarios = _resumed(output, folder, spec, workers=executor.workers, figures=wanted)
+        else:
+            plan, scenarios = planned
+            hint = ("add --resume to finish it, or --overwrite to replace it" if output.holds_sweep()
+                    else "add --overwrite to replace it, or choose another --out")
+            output.claim(replace=overwrite, hint=hint)
+            folder.start(plan)
+        return _run(folder, plan, scenarios, executor=executor, progress=progress, draw=draw)
+
+
+def _new_plan(spec: SweepSpec | None, *, executor: Executor, batch_size: int,
+              figures: FigureSpec | None) -> tuple[Plan, list[Any]]:
+    """The plan and scenarios of a new sweep, checked against the machine's limits (no file touched)."""
+    if spec is None:
+        raise SweepError("no sweep given: pass a TOML file and/or --param options")
+    points = spec.points()
+    scenarios = scenarios_of(points)
+    batches = [b.indices for b in plan_batches(scenarios, batch_size=batch_size, workers=executor.workers)]
+    _check_size(scenarios, batches, executor.workers)
+    return Plan(points=points, batches=batches, figures=figures or spec.figures), scenarios
+
+
+def _resumed(output: OutputFolder, folder: RunFolder, spec: SweepSpec | None, *, workers: int,
+             figures: FigureSpec | None) -> tuple[Plan, list[Any]]:
+    """The plan and scenarios of the sweep in the (locked) folder, with new figures if given."""
+    output.check_in_the_way()
+    plan = folder.load_plan()
+    if spec is not None and fingerprint(spec.points()) != plan.fingerprint:
+        raise SweepError(f"'{folder.path}' holds a different sweep than the one given: drop the parameters to "
+                         "resume it as it was, or choose another --out")
+    scenarios = scenarios_of(plan.points)
+    _check_size(scenarios, plan.batches, workers)
+    if figures is not None:
+        plan = dataclasses.replace(plan, figures=figures)
+        write_json(folder.plan_file, plan.to_json())
+    return plan, scenarios
+
+
+def _check_size(scenarios: Sequence[Any], batches: Sequence[Sequence[int]], workers: int) -> None:
+    """Refuse a sweep whose batches, run `workers` at a time, need more memory than this machine allows."""
+    check_sweep([(len(b), steps(scenarios[b[0]].simulation)) for b in batches if b], workers)
+
+
+def _run(folder: RunFolder, plan: Plan, scenarios: list[Any], *, executor: Executor, progress: SweepProgress,
+         draw: bool) -> SweepOutcome:
+    """Run the plan's missing batches, keeping each as it finishes; then the results files and figures."""
     batches = [Batch(i, indices, tuple(scenarios[j] for j in indices)) for i, indices in enumerate(plan.batches)]
     finished = folder.finished(plan)
     todo = [b for b in batches if b.batch_id not in finished]
@@ -433,9 +518,10 @@ def run_sweep(
         ran.append(batch)
         progress.batch_done(len(batch.indices))
 
-    progress.start(arm_steps=sum(b.arm_steps for b in todo), scenarios=len(plan.points),
-                   scenarios_done=len(records), batches=len(batches), batches_done=len(finished),
-                   executor=executor.name, workers=executor.workers)
+    progress.start(arm_steps=sum(b.arm_steps for b in batches),
+                   arm_steps_done=sum(b.arm_steps for b in batches if b.batch_id in finished),
+                   scenarios=len(plan.points), scenarios_done=len(records), batches=len(batches),
+                   batches_done=len(finished), executor=executor.name, workers=executor.workers)
     start = time.perf_counter()
     try:
         executor.run(todo, on_result, progress.advance)
@@ -459,16 +545,17 @@ def _finish(folder: RunFolder, plan: Plan, scenarios: Sequence[Any], records: di
     write_results(out, plan, scenarios, records)
     complete = len(records) == len(plan.points)
     figure_paths: tuple[Path, ...] = ()
-    note = None
+    notes: tuple[str, ...] = ()
     if complete:
         folder.marker.unlink(missing_ok=True)
         if draw:
             from afc_mujoco.sweep.figures import FigureError, draw_sweep_figures
 
             try:
-                figure_paths = tuple(draw_sweep_figures(out / "results.json", plan.figures, out / "figures"))
+                drawn = draw_sweep_figures(out / "results.json", plan.figures, out / "figures")
+                figure_paths, notes = tuple(drawn.paths), tuple(drawn.notes)
             except FigureError as error:
-                note = str(error)
+                notes = (f"no figures: {error}",)
     else:
         folder.mark_incomplete()
     arm_steps = sum(b.arm_steps for b in ran)
@@ -485,7 +572,7 @@ def _finish(folder: RunFolder, plan: Plan, scenarios: Sequence[Any], records: di
         out=out, complete=complete, scenarios_total=len(plan.points), scenarios_done=len(records),
         scenarios_stable=sum(1 for r in records.values() if r["stable"]), batches_total=batches_total,
         batches_run=len(ran), arm_steps_run=arm_steps, wall_time_s=wall_time_s, figures=figure_paths,
-        figure_note=note,
+        figure_notes=notes,
     )
 
 

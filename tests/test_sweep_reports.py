@@ -1,0 +1,81 @@
+"""What a sweep tells its user: progress counted alike on a resume, figures that show every swept
+controller (or say, in the figure and on the terminal, what they leave out)."""
+
+from __future__ import annotations
+
+import io
+
+import pytest
+from rich.console import Console
+
+from afc_mujoco.sweep.executors import run_batch
+from afc_mujoco.sweep.figures import default_figures, left_out
+from afc_mujoco.sweep.run import PlainProgress, RichProgress, SweepInterrupted, run_sweep
+from afc_mujoco.sweep.spec import FigureSpec, build_spec
+
+GRID = ["afc.c=0.5,0.8,1.5", "disturbance=none,torque", "payload_mass_kg=0.1,0.4", "duration_s=0.3"]
+
+
+class Reporting:
+    """A local executor that reports each batch's arm-steps, and stops (Ctrl-C) before batch `stop`."""
+
+    name, workers = "local", 1
+
+    def __init__(self, stop: int | None = None) -> None:
+        self.stop = stop
+
+    def run(self, batches, on_result, progress=None):
+        for k, batch in enumerate(batches):
+            if k == self.stop:
+                raise KeyboardInterrupt
+            results = run_batch(batch)
+            progress(batch.arm_steps)
+            on_result(batch, results)
+
+
+def test_a_resumed_sweep_counts_batches_scenarios_and_arm_steps_of_the_whole_sweep(tmp_path):
+    spec = build_spec(params=GRID)  # 12 scenarios of 300 steps in 4 batches of 3
+    with pytest.raises(SweepInterrupted):
+        run_sweep(spec, tmp_path, executor=Reporting(stop=2), batch_size=3, draw=False)
+    log = io.StringIO()
+    run_sweep(None, tmp_path, executor=Reporting(), resume=True, draw=False, progress=PlainProgress(log))
+    lines = log.getvalue().splitlines()
+    assert lines[0] == ("sweep: 6 of 12 scenarios to run, in 2 of 4 batches, 1,800 of 3,600 arm-steps, local executor, "
+                        "1 worker")
+    assert lines[1].startswith("sweep: 3/4 batches, 9/12 scenarios, 75 %, ")
+    assert lines[2].startswith("sweep: 4/4 batches, 12/12 scenarios, 100 %, ")
+
+
+def test_the_progress_bar_of_a_resumed_sweep_starts_where_it_stopped(tmp_path):
+    bar = RichProgress(Console(file=io.StringIO()))
+    bar.start(arm_steps=3600, arm_steps_done=1800, scenarios=12, scenarios_done=6, batches=4, batches_done=2,
+              executor="local", workers=1)
+    (task,) = bar.progress.tasks
+    assert (task.completed, task.total, task.fields["scenarios"]) == (1800, 3600, "6/12")
+    bar.close()
+
+
+ROWS = [{"controller": c, "afc.c": a, "tdc.c": t, "timestep_s": h, "stable": True, "mean_error_m": 1e-3}
+        for c, a, t in (("afc", 0.5, None), ("afc", 0.8, None), ("tdc", None, 0.5), ("pd", None, None))
+        for h in (0.001, 0.002)]
+
+
+def test_default_figures_show_every_swept_controller():
+    figures = default_figures(ROWS, ["controller", "timestep_s", "afc.c", "tdc.c"])
+    assert figures == FigureSpec(heatmaps=(("timestep_s", "afc.c"), ("timestep_s", "tdc.c")), lines=("timestep_s",))
+
+
+def test_what_a_figure_leaves_out_is_said_with_the_figure_that_would_show_it():
+    assert left_out(ROWS, ("afc.c", "timestep_s")) == ("2 scenarios of tdc (afc.c does not apply to them; see tdc.c); "
+                                                       "2 scenarios of pd (afc.c does not apply to them)")
+    assert left_out(ROWS, ("timestep_s",)) is None
+
+
+def test_the_sweep_command_says_what_its_figures_leave_out(run_cli, tmp_path):
+    pytest.importorskip("matplotlib")
+    code, out, _ = run_cli("sweep", "-p", "controller=afc,pd", "-p", "afc.c=0.5,0.8", "-p", "timestep_s=0.001,0.002",
+                           "-p", "duration_s=0.05", "--workers", "1", "--out", str(tmp_path))
+    assert code == 0
+    assert "wrote " + str(tmp_path / "figures" / "heatmap_timestep_s_afc.c.png") in out
+    assert "wrote " + str(tmp_path / "figures" / "line_timestep_s.png") in out  # where PD is shown
+    assert "heatmap_timestep_s_afc.c.png leaves out 2 scenarios of pd (afc.c does not apply to them)" in out
