@@ -66,7 +66,7 @@ def bench_once(out: Path, *, record: bool) -> tuple[float, float, float, float]:
 
 def cli_once(out: Path, *, record: bool) -> float:
     """`afc-mujoco bench` in a fresh process, end to end [s]."""
-    command = [sys.executable, "-m", "afc_mujoco", "bench", "--out", str(out)]
+    command = [sys.executable, "-m", "afc_mujoco", "bench", "--overwrite", "--out", str(out)]
     start = time.perf_counter()
     subprocess.run(command + ([] if record else ["--no-record"]), check=True, capture_output=True)
     return time.perf_counter() - start

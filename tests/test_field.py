@@ -78,8 +78,8 @@ def test_report_draws_every_controller(field_run: Path) -> None:
     pytest.importorskip("matplotlib")
     from afc_mujoco.recording.figures import write_report
 
-    written = write_report(field_run, field_run / "figures")
-    names = {p.name for p in written}
+    report = write_report(field_run, field_run / "figures")
+    names = {p.name for p in report.written}
     for kind in ("none", *DISTURBANCES.names()):
         assert f"path_{kind}.png" in names and f"track_error_{kind}.png" in names
     table = (field_run / "figures" / "table.md").read_text()

@@ -125,12 +125,17 @@ def test_report_of_a_truncated_recording_is_a_one_line_error(bench_dir, tmp_path
     assert "cannot read recording" in err or "is incomplete" in err
 
 
-def test_missing_matplotlib_is_a_one_line_error(bench_dir, tmp_path, monkeypatch, capsys) -> None:
+def test_without_matplotlib_the_table_is_written_and_the_figures_are_said_to_need_it(
+        bench_dir, report_dir, tmp_path, monkeypatch, capsys) -> None:
     monkeypatch.setitem(sys.modules, "matplotlib.figure", None)  # import now raises ImportError
-    code, err = _report(monkeypatch, capsys, str(bench_dir), "--to", str(tmp_path / "figures"))
-    assert code == 2
-    assert err == "afc-mujoco: error: figures need matplotlib: pip install 'afc-mujoco[plot]'\n"
-    assert not (tmp_path / "figures").exists()
+    monkeypatch.setattr(sys, "argv", ["afc-mujoco", "report", str(bench_dir), "--to", str(tmp_path / "figures")])
+    with pytest.raises(SystemExit) as exit_info:
+        main()
+    out, err = capsys.readouterr()
+    assert exit_info.value.code == 0 and err == ""
+    assert "no figures: figures need matplotlib: pip install 'afc-mujoco[plot]'" in out
+    assert [p.name for p in (tmp_path / "figures").iterdir()] == ["table.md"]
+    assert (tmp_path / "figures" / "table.md").read_bytes() == (report_dir / "table.md").read_bytes()
 
 
 def test_report_of_a_single_run_with_combined_disturbances(tmp_path: Path) -> None:

@@ -350,7 +350,8 @@ def test_unwritable_recording_is_a_one_line_error_and_leaves_nothing(tmp_path, m
         main()
     assert exit_info.value.code == 2
     err = capsys.readouterr().err
-    assert err.startswith("afc-mujoco: error: cannot write recording") and err.count("\n") == 1
+    assert err == f"afc-mujoco: error: '{tmp_path / RECORDING_FILE}' is in the way: a run writes a file there; " \
+                  "move it away or choose another --out\n"
     assert sorted(p.name for p in tmp_path.iterdir()) == [RECORDING_FILE]  # no results.json, no .partial
     assert not any((tmp_path / RECORDING_FILE).iterdir())
 

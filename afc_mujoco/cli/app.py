@@ -15,12 +15,14 @@ from rich.console import Console
 from rich.table import Table
 
 from afc_mujoco import __version__
-from afc_mujoco.errors import AfcMujocoError
+from afc_mujoco.errors import AfcMujocoError, Interrupted
+from afc_mujoco.limits import check_run
+from afc_mujoco.mujoco_warnings import silence_mujoco_warnings
+from afc_mujoco.outputs import OutputFolder
 from afc_mujoco.paper.bench import RunReport, field_scenarios, run_scenarios, table_rows, write_results
 from afc_mujoco.paper.table import DISTURBANCE_CASES
 from afc_mujoco.recording import RECORDING_FILE, StreamedRecording, viewer_command
 from afc_mujoco.recording.figures import write_report
-from afc_mujoco.results import prepare_output_dir
 from afc_mujoco.sensors.settings import PRESETS
 from afc_mujoco.sim.scenario import INTEGRATORS, Scenario, SimulationSettings
 from afc_mujoco.sim.simulation import simulate
@@ -65,6 +67,8 @@ RecordOption = Annotated[bool, typer.Option(
     "--record/--no-record", help="Write the rerun recording recording.rrd into --out.")]
 CheckOption = Annotated[bool, typer.Option(
     "--check", help="Exit 1 unless the paper's qualitative claims hold.")]
+OverwriteOption = Annotated[bool, typer.Option(
+    "--overwrite", help="Replace the run already in --out (its results, recording, figures or sweep).")]
 
 
 SensorsOption = Annotated[str, typer.Option(
@@ -131,12 +135,15 @@ def bench(
     out: OutOption = Path("results"),
     check: CheckOption = False,
     record: RecordOption = True,
+    overwrite: OverwriteOption = False,
 ) -> None:
     """Run every controller under every disturbance case as one batch (default: the paper's eight cases)."""
     scenarios = field_scenarios(controllers, disturbances, [*(param or []), *_settings_params(
         timestep, integrator, duration, sensors)])
-    out = prepare_output_dir(out)
-    report = _simulate_and_write(scenarios, out, "bench", record=record, claims=True)
+    check_run(scenarios, record=record, out=out)
+    with OutputFolder.open(out) as folder:
+        folder.claim(replace=overwrite)
+        report = _simulate_and_write(scenarios, out, "bench", record=record, claims=True)
     holds = _print_report(report, claims=True)
     console.print(f"wrote {out / 'results.json'} ({report.wall_time_s:.2f} s wall)")
     if check and not holds:
@@ -158,6 +165,7 @@ def run(
     duration: DurationOption = _SIM.duration_s,
     out: OutOption = Path("results"),
     record: RecordOption = True,
+    overwrite: OverwriteOption = False,
 ) -> None:
     """Run one scenario: a controller under any combination of disturbances."""
     kinds = [d for d in disturbance or [] if d != "none"]
@@ -169,8 +177,10 @@ def run(
     if len(scenarios) != 1:
         raise SweepError(f"run takes one value per parameter, which gives {len(scenarios)} scenarios: use sweep")
     (scenario,) = scenarios
-    out = prepare_output_dir(out)
-    report = _simulate_and_write([scenario], out, "run", record=record, claims=False)
+    check_run(scenarios, record=record, out=out)
+    with OutputFolder.open(out) as folder:
+        folder.claim(replace=overwrite)
+        report = _simulate_and_write([scenario], out, "run", record=record, claims=False)
     _print_report(report, claims=False)
     console.print(f"wrote {out / 'results.json'} ({report.wall_time_s:.2f} s wall)")
 
@@ -192,19 +202,41 @@ def report_command(
         "--to", help="Folder for the PNG figures and table.md [default: RESULTS/figures].")] = None,
 ) -> None:
     """Draw the paper's figures (path and track error per disturbance, every controller of the run) and table.md."""
-    for path in write_report(results, results / "figures" if to is None else to):
-        console.print(f"wrote {path}")
+    report = write_report(results, results / "figures" if to is None else to)
+    for path in report.written:
+        console.print(f"wrote {path}", markup=False, highlight=False)
+    if report.figures_missing:
+        console.print(f"no figures: {report.figures_missing}", markup=False, highlight=False)
 
 
 app.command("sweep")(sweep_command)
 
 
+def _error(message: object) -> None:
+    """Print an error as one line on stderr."""
+    print("afc-mujoco: error: " + " / ".join(line.strip() for line in str(message).splitlines() if line.strip()),
+          file=sys.stderr)
+
+
 def main() -> None:
-    """Console entry point: bad input is one line on stderr and exit code 2, never a traceback."""
+    """Console entry point: bad input is one line on stderr and exit code 2, never a traceback.
+
+    So is what the machine refuses mid-way: memory, or a file system error (a full disk).
+    """
+    silence_mujoco_warnings()  # a diverging arm is reported unstable, not warned about
     try:
         code = app(standalone_mode=False)
+    except Interrupted as stop:  # Ctrl-C, with what was kept (a sweep's finished batches)
+        print(f"afc-mujoco: {stop}", file=sys.stderr)
+        sys.exit(130)
     except AfcMujocoError as error:
-        print(f"afc-mujoco: error: {error}", file=sys.stderr)
+        _error(error)
+        sys.exit(2)
+    except MemoryError:
+        _error("out of memory: run fewer scenarios, shorter or with longer steps (or --no-record)")
+        sys.exit(2)
+    except OSError as error:  # what the recording and result writers did not turn into an OutputError
+        _error(f"{error.strerror or error}" + (f": '{error.filename}'" if error.filename else ""))
         sys.exit(2)
     except typer.Abort:
         print("afc-mujoco: aborted", file=sys.stderr)
@@ -214,6 +246,8 @@ def main() -> None:
         if type(error).__name__ == "NoArgsIsHelpError":  # bare `afc-mujoco`: the message is the help
             print(message)
         else:
-            print(f"afc-mujoco: error: {message}", file=sys.stderr)
+            _error(message)
         sys.exit(getattr(error, "exit_code", 2))
+    if code == 130:  # typer's answer to Ctrl-C: whatever ran has cleaned up after itself
+        print("afc-mujoco: aborted", file=sys.stderr)
     sys.exit(code if isinstance(code, int) else 0)

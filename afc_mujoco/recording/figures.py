@@ -7,6 +7,9 @@ per disturbance) and `table.md` is the table of mean, RMS and maximum errors aga
 
 Plotting needs matplotlib, the optional extra `plot` (`pip install 'afc-mujoco[plot]'`); it is
 imported only here and only when a figure is drawn, with the Agg renderer (no display needed).
+Without it, `write_report` still writes table.md and says why the figures are missing. Before
+writing, it removes the files an earlier report left in the same folder (`REPORT_FILES`), so that
+figures of another run never stay beside this one's.
 """
 
 from __future__ import annotations
@@ -27,7 +30,9 @@ from afc_mujoco.results import OutputError, prepare_output_dir, write_atomic
 
 RESULTS_FILE = "results.json"
 TABLE_FILE = "table.md"
+REPORT_FILES = ("path_*.png", "track_error_*.png", "overview.png", TABLE_FILE)
 DPI = 110
+_METRICS = ("mean_error_m", "rms_error_m", "max_error_m", "paper_mean_error_m", "diverged_at_s")
 
 
 class ReportError(AfcMujocoError, ValueError):
@@ -54,15 +59,33 @@ class Case:
         return str(self.record["disturbance"]).replace("+", "_")
 
 
-def write_report(results_dir: Path, out_dir: Path) -> list[Path]:
-    """Read results_dir/results.json and results_dir/recording.rrd; write the figures and table.md.
+@dataclass(frozen=True)
+class Report:
+    """What `write_report` wrote, and why there are no figures when there are none (else None)."""
 
-    Raise ReportError when a file is missing, matplotlib is missing, or the recording is not the
-    one of results.json; OutputError when out_dir cannot be written.
+    written: list[Path]
+    figures_missing: str | None = None
+
+
+def write_report(results_dir: Path, out_dir: Path) -> Report:
+    """Read results_dir/results.json and results_dir/recording.rrd; write table.md and the figures.
+
+    Raise ReportError when a file is missing or of the wrong shape, or the recording is not the
+    one of results.json; OutputError when out_dir cannot be written. Without matplotlib, only
+    table.md is written and figures_missing says so.
     """
-    figure_class = _matplotlib_figure()
     cases = load_cases(results_dir)
     out_dir = prepare_output_dir(out_dir)
+    for pattern in REPORT_FILES:
+        for old in out_dir.glob(pattern):
+            _remove(old)
+    table_path = out_dir / TABLE_FILE
+    table = markdown_table([c.record for c in cases])
+    write_atomic(table_path, lambda file: file.write(table))
+    try:
+        figure_class = _matplotlib_figure()
+    except ReportError as error:
+        return Report(written=[table_path], figures_missing=str(error))
     columns = list(dict.fromkeys(c.column for c in cases))
     written = []
     for column in columns:
@@ -84,10 +107,14 @@ def write_report(results_dir: Path, out_dir: Path) -> list[Path]:
              else "End-point path (top) and track error (bottom)")
     fig.suptitle(title, wrap=True)
     written.append(_save(fig, out_dir / "overview.png"))
-    table = markdown_table([c.record for c in cases])
-    write_atomic(out_dir / TABLE_FILE, lambda file: file.write(table))
-    written.append(out_dir / TABLE_FILE)
-    return written
+    return Report(written=[*written, table_path])
+
+
+def _remove(path: Path) -> None:
+    try:
+        path.unlink()
+    except OSError as error:
+        raise OutputError(f"cannot replace the report in '{path.parent}': {error.strerror or error}: '{path}'") from None
 
 
 def load_cases(results_dir: Path) -> list[Case]:
@@ -98,18 +125,59 @@ def load_cases(results_dir: Path) -> list[Case]:
             hint = " (run `afc-mujoco bench` without --no-record)" if path == recording_path else ""
             raise ReportError(f"no {path.name} in '{results_dir}'{hint}")
     try:
-        records = json.loads(results_path.read_text(encoding="utf-8"))["cases"]
-    except (OSError, ValueError, KeyError, TypeError) as error:
+        data = json.loads(results_path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as error:
         raise ReportError(f"cannot read '{results_path}': {error}") from None
+    records = case_records(data, results_path)
     try:
         recording = read_recording(recording_path)
     except OutputError as error:
         raise ReportError(str(error)) from None
+    recorded = {root for root, info in recording.info.items() if "parameters_json" in info}
+    if recorded != {_root(record) for record in records}:
+        raise ReportError(f"'{recording_path}' does not hold the run of {RESULTS_FILE} (it records other cases)")
     return [_case(record, recording, recording_path) for record in records]
 
 
+def case_records(data: Any, path: Path) -> list[dict[str, Any]]:
+    """The case records of a bench's or run's results.json; ReportError if it has another shape."""
+    if isinstance(data, dict) and "cases" not in data and "scenarios" in data:
+        raise ReportError(f"'{path}' holds a sweep's results: a sweep draws its own figures into its figures/")
+    records = data.get("cases") if isinstance(data, dict) else None
+    if not isinstance(records, list) or not records:
+        raise ReportError(f"'{path}' is not a results.json of bench or run: it has no list of cases")
+    for index, record in enumerate(records):
+        if not _is_case(record):
+            raise ReportError(f"'{path}': case {index} is not a case record of bench or run "
+                              "(controller, disturbance, parameters and metrics)")
+    return records
+
+
+def _is_case(record: Any) -> bool:
+    if not (isinstance(record, dict) and isinstance(record.get("controller"), str)
+            and isinstance(record.get("disturbance"), str) and isinstance(record.get("parameters"), dict)
+            and isinstance(record["parameters"].get("disturbances"), dict)):
+        return False
+    if not all(name in record and _number_or_none(record[name]) for name in _METRICS):
+        return False
+    if not _number_or_none(record.get("peak_current_a")):  # older results.json have none
+        return False
+    if record["mean_error_m"] is None:
+        return record["diverged_at_s"] is not None
+    return record["rms_error_m"] is not None and record["max_error_m"] is not None
+
+
+def _number_or_none(value: Any) -> bool:
+    return value is None or (isinstance(value, int | float) and not isinstance(value, bool))
+
+
+def _root(record: dict[str, Any]) -> str:
+    """The entity path of a case record (as `entities.case_path` names its scenario)."""
+    return f"/{record['controller']}/{str(record['disturbance']).replace('+', '_')}"
+
+
 def _case(record: dict[str, Any], recording: RecordingContents, path: Path) -> Case:
-    root = f"/{record['controller']}/{str(record['disturbance']).replace('+', '_')}"
+    root = _root(record)
     info = recording.info.get(root)
     stale = ReportError(f"'{path}' does not hold the run of {RESULTS_FILE} ({root} differs or is missing)")
     if info is None or json.loads(info.get("parameters_json", "null")) != record["parameters"]:

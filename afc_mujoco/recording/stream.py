@@ -306,8 +306,19 @@ def _write_stream(header: dict[str, Any], inbox: queue.SimpleQueue) -> tuple[str
                     log.layout()
                 log.end(payload)
                 rec.disconnect()  # flushes and closes the file
+                if not _ends_with_footer(written.fileno()):  # rerun only logs a failed write
+                    return "error", "rerun wrote an incomplete file (no footer): is the disk full?"
                 return "ok", None
     return None
+
+
+RRD_TRAILER = b"RRF2FOOT"  # a complete .rrd ends with this magic and a 4-byte version (rerun-sdk 0.46)
+
+
+def _ends_with_footer(fd: int) -> bool:
+    """Whether the file ends with the trailer rerun writes last (not so after a write failed: a full disk)."""
+    size = os.fstat(fd).st_size
+    return size >= 12 and os.pread(fd, 12, size - 12)[:8] == RRD_TRAILER
 
 
 def _write_back(fd: int) -> None:
