@@ -28,6 +28,8 @@ disturbance name with `+` written as `_`, e.g. `spring_torque`):
 | `disturbance/estimate_nm`     | Scalars (2)         | t_0 … t_{n-1}            | controllers that estimate it (AFC, TDC, DOB): −Td*, the estimate of Td [N m] (see below) |
 | `inertia/estimate_kgm2`       | Scalars (2)         | t_0 … t_{n-1}            | the same controllers: IN = c·diag(H) at the measured angles [kg m^2] |
 | `inertia/diag_h_kgm2`         | Scalars (2)         | t_0 … t_{n-1}            | the same controllers: diag(H) of the simulated arm [kg m^2] |
+| `sensors/acceleration_seen_rad_s2`, `sensors/torque_seen_nm` | Scalars (2) | t_0 … t_{n-1} | sensors not ideal only: the acceleration [rad/s^2] and joint torque [N m] the controller saw at each control instant (held in between) |
+| `sensors/acceleration_true_rad_s2`, `sensors/torque_true_nm` | Scalars (2) | t_0 … t_{n-1} | the same instants with ideal sensors (Δq̇/T of the true velocity, the true torque reading): side by side, what the chain does |
 
 Positions in the plane are the world's x-y [m], y up; the layout's 2D views show them with y up.
 
@@ -85,6 +87,7 @@ TIMELINE = "sim_time"
 ARM_RATE_HZ = 50.0
 TRUTH_COLORS: tuple[RGB, RGB] = ((125, 125, 125), (190, 190, 190))  # shoulder, elbow: references, truths
 DESIRED_COLOR: RGB = (150, 150, 150)  # the desired path in the plane
+MEASURED = "measured"  # what an entity needs: sensors that are not ideal (the chain's truth and output)
 # Every scalar entity of a case: path under the case -> (legend names, the controller signal it needs).
 # "{C}" is the controller's label, so that legends stay clear where views set controllers side by side.
 SCALAR_ENTITIES: dict[str, tuple[tuple[str, ...], str | None]] = {
@@ -97,9 +100,14 @@ SCALAR_ENTITIES: dict[str, tuple[tuple[str, ...], str | None]] = {
     "disturbance/estimate_nm": (("−Td* shoulder ({C})", "−Td* elbow ({C})"), "disturbance_estimate_nm"),
     "inertia/estimate_kgm2": (("IN shoulder ({C})", "IN elbow ({C})"), "inertia_estimate_kgm2"),
     "inertia/diag_h_kgm2": (("H11 (true)", "H22 (true)"), "inertia_estimate_kgm2"),
+    "sensors/acceleration_true_rad_s2": (("θ̈ shoulder (ideal sensors)", "θ̈ elbow (ideal sensors)"), MEASURED),
+    "sensors/acceleration_seen_rad_s2": (("θ̈ shoulder ({C} sees)", "θ̈ elbow ({C} sees)"), MEASURED),
+    "sensors/torque_true_nm": (("Tq shoulder (ideal sensor)", "Tq elbow (ideal sensor)"), MEASURED),
+    "sensors/torque_seen_nm": (("Tq shoulder ({C} sees)", "Tq elbow ({C} sees)"), MEASURED),
 }
 REFERENCE_SERIES = ("shoulder desired", "elbow desired")  # legend of /reference/joints/angle_rad
-TRUTHS = {"disturbance/true_nm", "inertia/diag_h_kgm2"}  # what only the simulation knows: in greys
+TRUTHS = {"disturbance/true_nm", "inertia/diag_h_kgm2", "sensors/acceleration_true_rad_s2",
+          "sensors/torque_true_nm"}  # what only the simulation knows: in greys
 STATIC_ENTITIES = ("info", "plane/actual", "plane/legend")
 REFERENCE = "/reference"
 REFERENCE_PATHS = (f"{REFERENCE}/plane/desired", f"{REFERENCE}/plane/legend", f"{REFERENCE}/joints/angle_rad")
@@ -194,7 +202,7 @@ def documented_paths(scenario: Scenario) -> list[str]:
     signals = scenario.controller_class.signals_exposed
     paths = [f"{root}/{p}" for p in (*STATIC_ENTITIES, "plane/arm")]
     paths += [f"{root}/{p}" for p, (_, needs) in SCALAR_ENTITIES.items()
-              if (needs is None or needs in signals)
+              if (needs is None or needs in signals or (needs == MEASURED and not scenario.sensors.ideal))
               and not (p == "disturbance/true_nm" and not has_true_disturbance(scenario))]
     return paths
 

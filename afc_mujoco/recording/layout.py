@@ -107,6 +107,11 @@ class Tab:
 
 # --- the layout as data ----------------------------------------------------------------------------
 
+# The Sensors tabs' views: (what the controller saw, the same with ideal sensors, title).
+SENSED_VIEWS = (("acceleration_seen_rad_s2", "acceleration_true_rad_s2", "joint acceleration, seen vs ideal [rad/s²]"),
+                ("torque_seen_nm", "torque_true_nm", "joint torque, seen vs ideal [N m]"))
+
+
 def tabs(scenarios: Sequence[Scenario]) -> list[Tab]:
     """The default layout of a file holding these scenarios (see the module docstring)."""
     columns = _disturbance_columns(scenarios)
@@ -150,6 +155,13 @@ def tabs(scenarios: Sequence[Scenario]) -> list[Tab]:
                          *(series.view(f"{controller_label(c)} {label}: {d}", [(f"{root}/{entity}", entity, c, None)])
                            for entity, label in signals)))
         result.append(Tab(f"Joints: {d}", tuple(rows), (1.0,) * len(rows)))
+        sensed = [c for c in ranks if (c, d) in cases and not cases[c, d].sensors.ideal]
+        if sensed:  # what the sensor chain gives each controller, over what ideal sensors would
+            result.append(Tab(f"Sensors: {d}", tuple(
+                tuple(series.view(f"{controller_label(c)} {label}: {d}",
+                                  [(f"{case_path(cases[c, d])}/sensors/{seen}", f"sensors/{seen}", c, None),
+                                   (f"{case_path(cases[c, d])}/sensors/{true}", f"sensors/{true}", c, None)])
+                      for seen, true, label in SENSED_VIEWS) for c in sensed), (1.0,) * len(sensed)))
 
     docs = [View("TextDocument", case_path(s), (f"{case_path(s)}/info",)) for s in scenarios]
     width = max(1, len(columns))

@@ -105,11 +105,12 @@ class CaseRows:
     torque_measured_nm: np.ndarray  # (I, 2) [N m]
     disturbance_estimate_nm: np.ndarray | None  # (I, 2) the controller's Td*; None if it exposes none
     inertia_estimate: np.ndarray | None  # (I, 2) [kg m^2]; None if it exposes none
+    sensed: dict[str, np.ndarray] | None  # (I, 2) each: the chain's truth and output; None with ideal sensors
 
     @staticmethod
     def cut(scenario: Scenario, diverged_at_s: float | None, start: int, q: np.ndarray, qd: np.ndarray,
             error_m: np.ndarray, current_a: np.ndarray, torque_nm: np.ndarray, estimate_nm: np.ndarray | None,
-            inertia: np.ndarray | None) -> CaseRows:
+            inertia: np.ndarray | None, sensed: dict[str, np.ndarray | None]) -> CaseRows:
         """The rows from step `start` on that the case simulated: up to its last state before a divergence.
 
         A diverged arm is frozen at rest with zero error; logging that would look like tracking.
@@ -120,9 +121,11 @@ class CaseRows:
         signals = scenario.controller_class.signals_exposed
         estimate = estimate_nm[:inputs] if estimate_nm is not None and "disturbance_estimate_nm" in signals else None
         inertia_rows = inertia[:inputs] if inertia is not None and "inertia_estimate_kgm2" in signals else None
+        measured = not scenario.sensors.ideal and all(v is not None for v in sensed.values())
         return CaseRows(q=q[:states], qd=qd[:states], error_m=error_m[:states], current_a=current_a[:inputs],
                          torque_measured_nm=torque_nm[:inputs], disturbance_estimate_nm=estimate,
-                         inertia_estimate=inertia_rows)
+                         inertia_estimate=inertia_rows,
+                         sensed={k: v[:inputs] for k, v in sensed.items() if v is not None} if measured else None)
 
 
 @dataclass(frozen=True)
@@ -145,7 +148,8 @@ class TraceRows:
         first = traces[0]
         assert first is not None
         cases = [CaseRows.cut(r.scenario, r.diverged_at_s, 0, t.q, t.qd, t.error_m, t.current_a, t.torque_measured_nm,
-                               t.disturbance_estimate_nm, t.inertia_estimate)
+                               t.disturbance_estimate_nm, t.inertia_estimate,
+                               {name: getattr(t, field) for name, field in SENSED.items()})
                  for r, t in zip(results, traces, strict=True) if t is not None]
         return TraceRows(start=0, time_s=first.time_s, q_desired=first.q_desired,
                      end_point_desired=first.end_point_desired, cases=cases)
@@ -165,7 +169,8 @@ class TraceRows:
                 scenarios[index], last["diverged_at_s"][arm], start, block["q"][:, arm], block["qd"][:, arm],
                 block["error_m"][:, arm],
                 block["current_a"][:, arm], block["torque_measured_nm"][:, arm],
-                block["disturbance_estimate_nm"][:, arm], block["inertia_estimate"][:, arm])
+                block["disturbance_estimate_nm"][:, arm], block["inertia_estimate"][:, arm],
+                {name: block[field][:, arm] for name, field in SENSED.items()})
         if any(c is None for c in cases):
             raise ValueError("the blocks do not hold every scenario of the recording")
         return TraceRows(start=start, time_s=block["time_s"], q_desired=block["q_desired"],
@@ -174,7 +179,11 @@ class TraceRows:
 
 # The TraceBlock fields a recording uses, in what StreamedRecording sends.
 BLOCK_ARRAYS = ("time_s", "q", "qd", "q_desired", "end_point_desired", "error_m", "current_a", "torque_measured_nm",
-                 "disturbance_estimate_nm", "inertia_estimate")
+                 "disturbance_estimate_nm", "inertia_estimate", "acceleration_measured", "torque_seen_nm",
+                 "acceleration_true", "torque_true_nm")
+# The sensors/... entities and the Traces / TraceBlock fields they log.
+SENSED = {"sensors/acceleration_true_rad_s2": "acceleration_true", "sensors/acceleration_seen_rad_s2":
+          "acceleration_measured", "sensors/torque_true_nm": "torque_true_nm", "sensors/torque_seen_nm": "torque_seen_nm"}
 
 
 class RecordingLog:
@@ -331,6 +340,8 @@ def _log_case(log: RecordingLog, scenario: Scenario, case: CaseRows, rows: Trace
         series["disturbance/estimate_nm"] = (steps, -case.disturbance_estimate_nm)
         series["inertia/estimate_kgm2"] = (steps, case.inertia_estimate)
         series["inertia/diag_h_kgm2"] = (steps, plant_inertia_diagonal(scenario, q_inputs))
+    for name, values in (case.sensed or {}).items():
+        series[name] = (steps, values)
     for name, (index, values) in series.items():
         log.series(f"{root}/{name}", name, controller, index, values)
     return end_point

@@ -81,6 +81,8 @@ class SensorChain:
             np.array([s.acceleration_order if s.acceleration == "lowpass" and s.matched_filter else 0
                       for s in settings]), n_joints)
         self.angle, self.velocity, self.difference, self.sensor = (np.zeros(shape) for _ in range(4))
+        # The truth of each instant, for recordings: Δq̇/T of the true velocity and the sensor's true reading.
+        self.true_qdd, self.true_torque, self.last_true_qd = np.zeros(shape), np.zeros(shape), qd0.copy()
         self.last_angle = q0 - period_s * qd0  # so that the first differenced velocity is about qd0
         self.last_velocity = qd0.copy()
         depth = max(s.delay_periods for s in settings) + 1
@@ -91,6 +93,12 @@ class SensorChain:
 
     def measure(self, j: int, q: np.ndarray, qd: np.ndarray, torque: np.ndarray) -> None:
         """Control instant j: true angle q, velocity qd (n, joints) and the torque sensor's reading."""
+        np.subtract(qd, self.last_true_qd, out=self.true_qdd)
+        self.true_qdd /= self.period
+        if j == 0:
+            self.true_qdd[...] = 0.0
+        np.copyto(self.last_true_qd, qd)
+        np.copyto(self.true_torque, torque)
         noise = self.noise.next() if self.noise is not None else None
         angle, velocity = self.angle, self.velocity
         np.add(q, self.angle_bias, out=angle)

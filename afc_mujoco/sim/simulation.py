@@ -197,6 +197,7 @@ class BatchRun:
             current_a=recorder.current[i], torque_measured_nm=recorder.torque[i],
             disturbance_estimate_nm=recorder.estimate[i], inertia_estimate=recorder.inertia[i],
             acceleration_measured=recorder.seen_qdd[i], torque_seen_nm=recorder.seen_torque[i],
+            acceleration_true=recorder.true_qdd[i], torque_true_nm=recorder.true_torque[i],
         )
 
     def _results(self, errors: ErrorAccumulator, diverged_step: np.ndarray, peak_current_a: np.ndarray,
@@ -370,7 +371,7 @@ class _Recording:
         for arms, controller in self.controllers:
             recorder.signals(k, arms, controller)
         if kernel.chain is not None:
-            recorder.measurement(k, kernel.chain.qdd, kernel.chain.torque)
+            recorder.measurement(k, kernel.chain)
         recorder.step(k, kernel.ctrl, kernel.torque_measured, kernel.q, kernel.qd, kernel.error)
 
     def finish(self) -> None:

@@ -10,6 +10,7 @@ import numpy as np
 from afc_mujoco.arms.kinematics import TwoLinkKinematics
 from afc_mujoco.arms.path import JointReference
 from afc_mujoco.controllers import Controller
+from afc_mujoco.sensors.chain import SensorChain
 
 
 @dataclass(frozen=True)
@@ -30,6 +31,8 @@ class Traces:
     inertia_estimate: np.ndarray | None  # (T, 2) the controller's IN [kg m^2]; None if it exposes none
     acceleration_measured: np.ndarray | None = None  # (T, 2) [rad/s^2] what the controller saw; None: ideal sensors
     torque_seen_nm: np.ndarray | None = None  # (T, 2) [N m] the torque it saw; None: ideal sensors
+    acceleration_true: np.ndarray | None = None  # (T, 2) [rad/s^2] what ideal sensors would have given it, alike
+    torque_true_nm: np.ndarray | None = None  # (T, 2) [N m] likewise: the sensor's true reading at that instant
 
 
 @dataclass(frozen=True)
@@ -60,6 +63,8 @@ class TraceBlock:
     inertia_estimate: np.ndarray  # (I, n, 2) the controllers' IN [kg m^2]; NaN where one exposes none
     acceleration_measured: np.ndarray  # (I, n, 2) [rad/s^2] what the controllers saw; NaN with ideal sensors
     torque_seen_nm: np.ndarray  # (I, n, 2) [N m] the joint torque they saw; NaN with ideal sensors
+    acceleration_true: np.ndarray  # (I, n, 2) [rad/s^2] what ideal sensors would have shown; NaN likewise
+    torque_true_nm: np.ndarray  # (I, n, 2) [N m] likewise
 
 
 BlockCallback = Callable[[TraceBlock], None]
@@ -78,6 +83,8 @@ class TraceRecorder:
         self.inertia = np.full((n_steps, n, 2), np.nan)
         self.seen_qdd = np.full((n_steps, n, 2), np.nan)  # the sensor chain's output, when there is one
         self.seen_torque = np.full((n_steps, n, 2), np.nan)
+        self.true_qdd = np.full((n_steps, n, 2), np.nan)  # and the truth of the same instants
+        self.true_torque = np.full((n_steps, n, 2), np.nan)
         self.has_chain = False
         self.has_signals = np.zeros(n, dtype=bool)
         for arms, controller in controllers:
@@ -92,9 +99,10 @@ class TraceRecorder:
         self.current[k], self.torque[k], self.q[k + 1], self.qd[k + 1], self.error[k + 1] = (
             current, torque_measured, q, qd, error)
 
-    def measurement(self, k: int, qdd: np.ndarray, torque: np.ndarray) -> None:
-        """What the controllers saw at step k (the sensor chain's acceleration and torque, held between instants)."""
-        self.seen_qdd[k], self.seen_torque[k] = qdd, torque
+    def measurement(self, k: int, chain: SensorChain) -> None:
+        """What the controllers saw at step k through the chain (held between instants), and the truth."""
+        self.seen_qdd[k], self.seen_torque[k] = chain.qdd, chain.torque
+        self.true_qdd[k], self.true_torque[k] = chain.true_qdd, chain.true_torque
         self.has_chain = True
 
     def signals(self, k: int, arms: slice, controller: Controller) -> None:
@@ -122,4 +130,6 @@ class TraceRecorder:
             inertia_estimate=self.inertia[:, arm] if afc else None,
             acceleration_measured=self.seen_qdd[:, arm] if measured and self.has_chain else None,
             torque_seen_nm=self.seen_torque[:, arm] if measured and self.has_chain else None,
+            acceleration_true=self.true_qdd[:, arm] if measured and self.has_chain else None,
+            torque_true_nm=self.true_torque[:, arm] if measured and self.has_chain else None,
         )
