@@ -8,7 +8,13 @@ from __future__ import annotations
 
 
 class AfcMujocoError(Exception):
-    """A user-facing error: its message is one line that names what is wrong."""
+    """A user-facing error: its message is one line that names what is wrong.
+
+    Line breaks in it (a TOML key, a file name or a value the user typed) are written as \\n.
+    """
+
+    def __init__(self, message: object = "", *args: object) -> None:
+        super().__init__(str(message).replace("\r", "\\r").replace("\n", "\\n"), *args)
 
 
 class PartError(AfcMujocoError, ValueError):

@@ -253,6 +253,7 @@ def test_the_toml_parser_gives_a_spec_or_one_line_error(text):
     ('[grid]\n"afc.c" = 0.5\n[figures]\nheatmap = "afc.c"\n', "heatmap must be a pair of parameter names or a list"),
     ('[grid]\n"afc.c" = 0.5\n[figures]\nline = 3\n', "line must be a parameter name or a list of names"),
     ('figures = 3\n[grid]\n"afc.c" = 0.5\n', "[figures] must be a table"),
+    ('"\\n" = 0.0\n[grid]\n', "unknown table or key '\\n' (known: grid, figures)"),  # found by hypothesis
 ])
 def test_toml_found_by_hand(run_cli, tmp_path, text, message):
     path = tmp_path / "sweep.toml"
