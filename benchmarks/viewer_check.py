@@ -1,6 +1,6 @@
 """Does the real rerun viewer show every series of a bench recording? Screenshots of each tab, checked.
 
-    python benchmarks/viewer_check.py [--duration 2] [--controllers afc,pd] [--figures benchmarks/figures]
+    python benchmarks/viewer_check.py [--duration 2] [--controllers afc,pd] [-p NAME=VALUE ...] [--figures benchmarks/figures]
 
 Runs `afc-mujoco bench --duration D --controllers C --out DIR`, then starts an X server of its own
 (Xvfb on a free display, with the Composite extension, without which the viewer's window stays
@@ -77,6 +77,8 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=2.0, help="bench's simulated time [s]")
     parser.add_argument("--controllers", default="afc,pd", help="bench's --controllers")
+    parser.add_argument("--param", "-p", action="append", default=[],
+                        help="bench's -p NAME=VALUE (repeatable), e.g. sensors=lab to see the Sensors tabs")
     parser.add_argument("--figures", type=Path, default=ROOT / "benchmarks" / "figures",
                         help="folder for the screenshots viewer_*.png")
     args = parser.parse_args()
@@ -84,9 +86,11 @@ def main() -> int:
     with tempfile.TemporaryDirectory(prefix="viewer-check-") as work:
         out = Path(work) / "bench"
         subprocess.run([sys.executable, "-m", "afc_mujoco", "bench", "--duration", str(args.duration),
-                        "--controllers", args.controllers, "--out", str(out)],
+                        "--controllers", args.controllers, "--out", str(out),
+                        *(f"--param={p}" for p in args.param)],
                        check=True, stdout=subprocess.DEVNULL)
-        scenarios = field_scenarios(args.controllers, ",".join(DISTURBANCE_CASES), [f"duration_s={args.duration!r}"])
+        scenarios = field_scenarios(args.controllers, ",".join(DISTURBANCE_CASES),
+                                    [f"duration_s={args.duration!r}", *args.param])
         layout = tabs(scenarios)
         lasted = run_fractions(out / "results.json", args.duration)
         failures = check_stored_tabs(out / RECORDING_FILE, layout)

@@ -157,3 +157,13 @@ def test_bench_runs_a_field_of_controllers_and_disturbances(run_cli, tmp_path: P
     assert all(c["paper_mean_error_m"] is None for c in cases if c["controller"] != "afc")
     for name in ("pid", "ctc", "tdc", "dob"):
         assert name in out
+
+
+def test_sensors_preset_by_option_or_parameter(run_cli, tmp_path: Path) -> None:
+    for name, args in (("option", ["--sensors", "lab"]), ("param", ["-p", "sensors=lab"])):
+        assert run_cli("run", *SHORT, *args, "--out", str(tmp_path / name))[0] == 0
+    option, param = (json.loads((tmp_path / n / "results.json").read_text())["cases"][0]["parameters"]
+                     for n in ("option", "param"))
+    assert option == param and option["sensors"]["angle"] == "encoder" and option["actuator"]["current_limit_a"] == 50
+    code, _, err = run_cli("run", *SHORT, "--sensors", "lab", "-p", "sensors=ideal", "--out", str(tmp_path / "both"))
+    assert code == 2 and "given twice" in err

@@ -173,7 +173,7 @@ def test_toml_file_grids_and_figures(tmp_path):
     points = spec.points()
     assert [(p["controller"], p["afc.c"], p["disturbance"]) for p in points[:6]] == [
         ("afc", c, d) for c in (0.4, 0.6, 0.8) for d in ("none", "spring+torque")]
-    assert [p["spring.anchor_m"] for p in points[:6]] == [None, (0.2, 0.05)] * 3  # an inner array is one vector
+    assert [p["spring.anchor_m"] for p in points[:6]] == [None, [0.2, 0.05]] * 3  # an inner array is one vector (as JSON has it)
     assert [(p["controller"], p["pd.kd"]) for p in points[6:]] == [("pd", 2.5), ("pd", 5.0)]
     assert spec.figures.heatmaps == (("afc.c", "disturbance"),) and spec.figures.lines == ("afc.c",)
     # a --param replaces the key in every grid (and adds it where missing)

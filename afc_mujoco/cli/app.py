@@ -71,14 +71,15 @@ OverwriteOption = Annotated[bool, typer.Option(
     "--overwrite", help="Replace the run already in --out (its results, recording, figures or sweep).")]
 
 
-SensorsOption = Annotated[str, typer.Option(
-    "--sensors", help=f"Sensor and drive preset: {', '.join(PRESETS)} (settings in README, 'Does AFC survive real "
-    "sensors?'); -p sensors.X=... / actuator.X=... replace single settings.")]
+SensorsOption = Annotated[str | None, typer.Option(
+    "--sensors", help=f"Sensor and drive preset: {', '.join(PRESETS)} [default: ideal] (settings in README, 'Does AFC "
+    "survive real sensors?'); the same as -p sensors=PRESET; -p sensors.X=... / actuator.X=... replace single "
+    "settings.", show_default=False)]
 
 
-def _settings_params(timestep: float, integrator: Integrator, duration: float, sensors: str) -> list[str]:
-    return [f"timestep_s={timestep!r}", f"integrator={integrator.value}", f"duration_s={duration!r}",
-            f"sensors={sensors}"]
+def _settings_params(timestep: float, integrator: Integrator, duration: float, sensors: str | None) -> list[str]:
+    preset = [] if sensors is None else [f"sensors={sensors}"]
+    return [f"timestep_s={timestep!r}", f"integrator={integrator.value}", f"duration_s={duration!r}", *preset]
 
 
 def _simulate_and_write(scenarios: list[Scenario], out: Path, command: str, *, record: bool,
@@ -128,7 +129,7 @@ def bench(
         "--disturbances", help="Disturbance cases, comma-separated: none, a kind (torque, spring, harmonic, "
         "friction, payload, ...) or kinds joined by '+'.")] = ",".join(DISTURBANCE_CASES),
     param: ParamOption = None,
-    sensors: SensorsOption = "ideal",
+    sensors: SensorsOption = None,
     timestep: TimestepOption = _SIM.timestep_s,
     integrator: IntegratorOption = Integrator(_SIM.integrator),  # type: ignore[call-arg]
     duration: DurationOption = _SIM.duration_s,
@@ -159,7 +160,7 @@ def run(
         "--disturbance", help="A disturbance kind to apply (or none); repeat for several.",
         show_default=False)] = None,
     param: ParamOption = None,
-    sensors: SensorsOption = "ideal",
+    sensors: SensorsOption = None,
     timestep: TimestepOption = _SIM.timestep_s,
     integrator: IntegratorOption = Integrator(_SIM.integrator),  # type: ignore[call-arg]
     duration: DurationOption = _SIM.duration_s,
