@@ -29,7 +29,7 @@ disturbance name with `+` written as `_`, e.g. `spring_torque`):
 | `inertia/estimate_kgm2`       | Scalars (2)         | t_0 … t_{n-1}            | the same controllers: IN = c·diag(H) at the measured angles [kg m^2] |
 | `inertia/diag_h_kgm2`         | Scalars (2)         | t_0 … t_{n-1}            | the same controllers: diag(H) of the simulated arm [kg m^2] |
 | `sensors/acceleration_seen_rad_s2`, `sensors/torque_seen_nm` | Scalars (2) | t_0 … t_{n-1} | sensors not ideal only: the acceleration [rad/s^2] and joint torque [N m] the controller saw at each control instant (held in between) |
-| `sensors/acceleration_true_rad_s2`, `sensors/torque_true_nm` | Scalars (2) | t_0 … t_{n-1} | the same instants with ideal sensors (Δq̇/T of the true velocity, the true torque reading): side by side, what the chain does |
+| `sensors/acceleration_ideal_rad_s2`, `sensors/torque_ideal_nm` | Scalars (2) | t_0 … t_{n-1} | the same instants with ideal sensors (Δq̇/T of the true velocity, the true torque reading): side by side, what the chain does |
 
 Positions in the plane are the world's x-y [m], y up; the layout's 2D views show them with y up.
 
@@ -100,14 +100,14 @@ SCALAR_ENTITIES: dict[str, tuple[tuple[str, ...], str | None]] = {
     "disturbance/estimate_nm": (("−Td* shoulder ({C})", "−Td* elbow ({C})"), "disturbance_estimate_nm"),
     "inertia/estimate_kgm2": (("IN shoulder ({C})", "IN elbow ({C})"), "inertia_estimate_kgm2"),
     "inertia/diag_h_kgm2": (("H11 (true)", "H22 (true)"), "inertia_estimate_kgm2"),
-    "sensors/acceleration_true_rad_s2": (("θ̈ shoulder (ideal sensors)", "θ̈ elbow (ideal sensors)"), MEASURED),
+    "sensors/acceleration_ideal_rad_s2": (("θ̈ shoulder (ideal sensors)", "θ̈ elbow (ideal sensors)"), MEASURED),
     "sensors/acceleration_seen_rad_s2": (("θ̈ shoulder ({C} sees)", "θ̈ elbow ({C} sees)"), MEASURED),
-    "sensors/torque_true_nm": (("Tq shoulder (ideal sensor)", "Tq elbow (ideal sensor)"), MEASURED),
+    "sensors/torque_ideal_nm": (("Tq shoulder (ideal sensor)", "Tq elbow (ideal sensor)"), MEASURED),
     "sensors/torque_seen_nm": (("Tq shoulder ({C} sees)", "Tq elbow ({C} sees)"), MEASURED),
 }
 REFERENCE_SERIES = ("shoulder desired", "elbow desired")  # legend of /reference/joints/angle_rad
-TRUTHS = {"disturbance/true_nm", "inertia/diag_h_kgm2", "sensors/acceleration_true_rad_s2",
-          "sensors/torque_true_nm"}  # what only the simulation knows: in greys
+TRUTHS = {"disturbance/true_nm", "inertia/diag_h_kgm2", "sensors/acceleration_ideal_rad_s2",
+          "sensors/torque_ideal_nm"}  # what only the simulation knows: in greys
 STATIC_ENTITIES = ("info", "plane/actual", "plane/legend")
 REFERENCE = "/reference"
 REFERENCE_PATHS = (f"{REFERENCE}/plane/desired", f"{REFERENCE}/plane/legend", f"{REFERENCE}/joints/angle_rad")

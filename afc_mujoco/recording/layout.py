@@ -108,8 +108,8 @@ class Tab:
 # --- the layout as data ----------------------------------------------------------------------------
 
 # The Sensors tabs' views: (what the controller saw, the same with ideal sensors, title).
-SENSED_VIEWS = (("acceleration_seen_rad_s2", "acceleration_true_rad_s2", "joint acceleration, seen vs ideal [rad/s²]"),
-                ("torque_seen_nm", "torque_true_nm", "joint torque, seen vs ideal [N m]"))
+SENSED_VIEWS = (("acceleration_seen_rad_s2", "acceleration_ideal_rad_s2", "joint acceleration, seen vs ideal [rad/s²]"),
+                ("torque_seen_nm", "torque_ideal_nm", "joint torque, seen vs ideal [N m]"))
 
 
 def tabs(scenarios: Sequence[Scenario]) -> list[Tab]:

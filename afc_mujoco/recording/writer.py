@@ -182,8 +182,8 @@ BLOCK_ARRAYS = ("time_s", "q", "qd", "q_desired", "end_point_desired", "error_m"
                  "disturbance_estimate_nm", "inertia_estimate", "acceleration_measured", "torque_seen_nm",
                  "acceleration_true", "torque_true_nm")
 # The sensors/... entities and the Traces / TraceBlock fields they log.
-SENSED = {"sensors/acceleration_true_rad_s2": "acceleration_true", "sensors/acceleration_seen_rad_s2":
-          "acceleration_measured", "sensors/torque_true_nm": "torque_true_nm", "sensors/torque_seen_nm": "torque_seen_nm"}
+SENSED = {"sensors/acceleration_ideal_rad_s2": "acceleration_true", "sensors/acceleration_seen_rad_s2":
+          "acceleration_measured", "sensors/torque_ideal_nm": "torque_true_nm", "sensors/torque_seen_nm": "torque_seen_nm"}
 
 
 class RecordingLog:
