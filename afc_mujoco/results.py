@@ -13,7 +13,6 @@ import mujoco
 
 from afc_mujoco import __version__
 from afc_mujoco.errors import AfcMujocoError
-from afc_mujoco.paper.table import paper_mean_error_m
 from afc_mujoco.sim.simulation import ScenarioResult
 
 
@@ -80,8 +79,9 @@ def versions() -> dict[str, str]:
     return {"afc_mujoco": __version__, "mujoco": mujoco.__version__}
 
 
-def case_record(result: ScenarioResult) -> dict[str, Any]:
-    """One scenario's JSON record: identity, all parameters, verdict, metrics, the paper's value."""
+def case_record(result: ScenarioResult, *, paper_mean_error_m: float | None = None) -> dict[str, Any]:
+    """One scenario's JSON record: identity, all parameters, verdict, metrics, and the published value
+    it is compared with (given by the caller: `paper.table.paper_mean_error_m`; None: none)."""
     scenario, metrics = result.scenario, result.metrics
     return {
         "controller": scenario.controller_name,
@@ -93,5 +93,26 @@ def case_record(result: ScenarioResult) -> dict[str, Any]:
         "rms_error_m": metrics.rms_error_m if metrics else None,
         "max_error_m": metrics.max_error_m if metrics else None,
         "peak_current_a": result.peak_current_a,
-        "paper_mean_error_m": paper_mean_error_m(scenario),
+        "paper_mean_error_m": paper_mean_error_m,
     }
+
+
+def record_rows(records: list[dict[str, Any]]) -> list[dict[str, str]]:
+    """Printable rows of case records as results.json stores them: errors in mm, the published mean
+    and ours over it, the verdict."""
+    rows = []
+    for rec in records:
+        paper, mean = rec["paper_mean_error_m"], rec["mean_error_m"]
+        stable = mean is not None
+        rows.append({
+            "controller": rec["controller"],
+            "disturbance": rec["disturbance"],
+            "mean (mm)": f"{mean * 1e3:.4f}" if stable else "-",
+            "paper (mm)": f"{paper * 1e3:.4f}" if paper is not None else "-",
+            "ours/paper": f"{mean / paper:.2f}" if stable and paper else "-",
+            "rms (mm)": f"{rec['rms_error_m'] * 1e3:.4f}" if stable else "-",
+            "max (mm)": f"{rec['max_error_m'] * 1e3:.4f}" if stable else "-",
+            "peak current (A)": f"{rec['peak_current_a']:.2f}" if stable and rec.get("peak_current_a") is not None else "-",
+            "verdict": "stable" if stable else f"UNSTABLE at {rec['diverged_at_s']:.3f} s",
+        })
+    return rows

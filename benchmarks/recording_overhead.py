@@ -35,7 +35,7 @@ import mujoco
 
 from afc_mujoco import __version__
 from afc_mujoco.controllers import AFCGains, PDGains
-from afc_mujoco.paper.bench import RunReport, bench_scenarios, write_results
+from afc_mujoco.paper.bench import RunReport, bench_scenarios, paper_record, write_results
 from afc_mujoco.recording import RECORDING_FILE, StreamedRecording
 from afc_mujoco.sim.scenario import SimulationSettings
 from afc_mujoco.sim.simulation import simulate
@@ -53,7 +53,7 @@ def bench_once(out: Path, *, record: bool) -> tuple[float, float, float, float]:
             started = time.perf_counter()
             results = simulate(scenarios, on_block=recording.add)
             simulated = time.perf_counter()
-            recording.finish(results)
+            recording.finish(results, paper_record)
             finished = time.perf_counter()
             write_results(RunReport(results=results, wall_time_s=simulated - started), out, claims=True)
     else:

@@ -14,9 +14,8 @@ from typer.testing import CliRunner
 
 from afc_mujoco.cli.app import app, main
 from afc_mujoco.controllers import AFCGains, PDGains
-from afc_mujoco.paper.bench import bench_scenarios, run_scenarios, table_rows
+from afc_mujoco.paper.bench import bench_scenarios, paper_record, run_scenarios, table_rows
 from afc_mujoco.recording import figures
-from afc_mujoco.results import case_record
 from afc_mujoco.sim.scenario import SimulationSettings
 
 pytest.importorskip("matplotlib", reason="the plot extra is not installed")
@@ -76,7 +75,7 @@ def test_table_is_the_printed_table_of_results_json(bench_dir: Path, report_dir:
 def test_markdown_rows_equal_the_rows_bench_prints() -> None:
     settings = SimulationSettings(duration_s=0.05)
     report = run_scenarios(bench_scenarios(AFCGains(c=1.6), PDGains(), settings))  # c = 1.6: AFC diverges
-    records = [case_record(r) for r in report.results]
+    records = [paper_record(r) for r in report.results]  # as bench writes results.json
     assert any(not r["stable"] for r in records)
     rows = [dict(zip(table_rows(report)[0], cells, strict=True))
             for cells in (line.strip("|").split(" | ") for line in figures.markdown_table(records).splitlines()[2:])]

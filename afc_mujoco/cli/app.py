@@ -19,7 +19,7 @@ from afc_mujoco.errors import AfcMujocoError, Interrupted
 from afc_mujoco.limits import check_run
 from afc_mujoco.mujoco_warnings import silence_mujoco_warnings
 from afc_mujoco.outputs import OutputFolder
-from afc_mujoco.paper.bench import RunReport, field_scenarios, run_scenarios, table_rows, write_results
+from afc_mujoco.paper.bench import RunReport, field_scenarios, paper_record, run_scenarios, table_rows, write_results
 from afc_mujoco.paper.table import DISTURBANCE_CASES
 from afc_mujoco.recording import RECORDING_FILE, StreamedRecording, viewer_command
 from afc_mujoco.recording.figures import write_report
@@ -95,7 +95,7 @@ def _simulate_and_write(scenarios: list[Scenario], out: Path, command: str, *, r
         results = simulate(scenarios, on_block=recording.add)
         report = RunReport(results=results, wall_time_s=time.perf_counter() - start)
         finishing = time.perf_counter()
-        path = recording.finish(results)
+        path = recording.finish(results, paper_record)
         waited = time.perf_counter() - finishing
         write_results(report, out, claims=claims)  # while the recording process exits
     console.print(f"wrote {path} ({waited:.2f} s after the simulation); open it with `afc-mujoco view {out}`")

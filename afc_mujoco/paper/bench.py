@@ -12,8 +12,8 @@ from pathlib import Path
 from typing import Any
 
 from afc_mujoco.controllers import AFCGains, PDGains
-from afc_mujoco.paper.table import DISTURBANCE_CASES, PAPER_DISTURBANCES, Claim, check_claims
-from afc_mujoco.results import case_record, versions, write_json
+from afc_mujoco.paper.table import DISTURBANCE_CASES, PAPER_DISTURBANCES, Claim, check_claims, paper_mean_error_m
+from afc_mujoco.results import case_record, record_rows, versions, write_json
 from afc_mujoco.sim.scenario import Scenario, SimulationSettings
 from afc_mujoco.sim.simulation import ScenarioResult, simulate
 from afc_mujoco.sweep.parameters import scenarios_of
@@ -74,7 +74,7 @@ def run_scenarios(scenarios: list[Scenario], *, keep_traces: bool = False) -> Ru
 
 def write_results(report: RunReport, out: Path, *, claims: bool) -> None:
     """results.json (deterministic) and timings.json (wall time) into out."""
-    payload: dict[str, Any] = {"versions": versions(), "cases": [case_record(r) for r in report.results]}
+    payload: dict[str, Any] = {"versions": versions(), "cases": [paper_record(r) for r in report.results]}
     if claims:
         payload["paper_claims"] = [{"claim": c.text, "holds": c.holds} for c in report.claims()]
     write_json(out / "results.json", payload)
@@ -87,24 +87,9 @@ def write_results(report: RunReport, out: Path, *, claims: bool) -> None:
 
 def table_rows(report: RunReport) -> list[dict[str, str]]:
     """Printable rows: errors in mm, the paper's mean and our mean over the paper's."""
-    return record_rows([case_record(r) for r in report.results])
+    return record_rows([paper_record(r) for r in report.results])
 
 
-def record_rows(records: list[dict[str, Any]]) -> list[dict[str, str]]:
-    """`table_rows` of case records as results.json stores them (`results.case_record`)."""
-    rows = []
-    for rec in records:
-        paper, mean = rec["paper_mean_error_m"], rec["mean_error_m"]
-        stable = mean is not None
-        rows.append({
-            "controller": rec["controller"],
-            "disturbance": rec["disturbance"],
-            "mean (mm)": f"{mean * 1e3:.4f}" if stable else "-",
-            "paper (mm)": f"{paper * 1e3:.4f}" if paper is not None else "-",
-            "ours/paper": f"{mean / paper:.2f}" if stable and paper else "-",
-            "rms (mm)": f"{rec['rms_error_m'] * 1e3:.4f}" if stable else "-",
-            "max (mm)": f"{rec['max_error_m'] * 1e3:.4f}" if stable else "-",
-            "peak current (A)": f"{rec['peak_current_a']:.2f}" if stable and rec.get("peak_current_a") is not None else "-",
-            "verdict": "stable" if stable else f"UNSTABLE at {rec['diverged_at_s']:.3f} s",
-        })
-    return rows
+def paper_record(result: ScenarioResult) -> dict[str, Any]:
+    """A result's record, with Table 1's value where the scenario is one of the paper's cases."""
+    return case_record(result, paper_mean_error_m=paper_mean_error_m(result.scenario))

@@ -23,16 +23,15 @@ import numpy as np
 
 from afc_mujoco.controllers import CONTROLLERS
 from afc_mujoco.errors import AfcMujocoError
-from afc_mujoco.paper.bench import record_rows
 from afc_mujoco.recording.entities import RECORDING_FILE, REFERENCE
 from afc_mujoco.recording.reader import RecordingContents, read_recording
-from afc_mujoco.results import OutputError, prepare_output_dir, write_atomic
+from afc_mujoco.results import OutputError, prepare_output_dir, record_rows, write_atomic
 
 RESULTS_FILE = "results.json"
 TABLE_FILE = "table.md"
 REPORT_FILES = ("path_*.png", "track_error_*.png", "overview.png", TABLE_FILE)
 DPI = 110
-_METRICS = ("mean_error_m", "rms_error_m", "max_error_m", "paper_mean_error_m", "diverged_at_s")
+_METRICS = ("mean_error_m", "rms_error_m", "max_error_m", "diverged_at_s")  # what a run measured (not what it is compared with)
 
 
 class ReportError(AfcMujocoError, ValueError):

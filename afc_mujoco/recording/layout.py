@@ -29,7 +29,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
-from afc_mujoco.paper.table import DISTURBANCE_CASES
+from afc_mujoco.disturbances import DISTURBANCES
 from afc_mujoco.recording.entities import (
     DESIRED_COLOR,
     REFERENCE,
@@ -247,7 +247,8 @@ def _column(scenario: Scenario) -> str:
 def _disturbance_columns(scenarios: Sequence[Scenario]) -> list[str]:
     """Disturbance segments in the paper's order first, then any others in order of appearance."""
     seen = list(dict.fromkeys(_column(s) for s in scenarios))
-    return [d for d in DISTURBANCE_CASES if d in seen] + [d for d in seen if d not in DISTURBANCE_CASES]
+    order = ("none", *DISTURBANCES.names())  # the registry's order: the paper's kinds first
+    return [d for d in order if d in seen] + [d for d in seen if d not in order]
 
 
 # --- the blueprint ---------------------------------------------------------------------------------

@@ -14,7 +14,7 @@ import subprocess
 import sys
 import tempfile
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -80,10 +80,11 @@ class StreamedRecording:
                             "diverged_at_s": block.diverged_at_s,
                             **{name: getattr(block, name) for name in BLOCK_ARRAYS}}))
 
-    def finish(self, results: Sequence[ScenarioResult]) -> Path:
+    def finish(self, results: Sequence[ScenarioResult],
+               record: Callable[[ScenarioResult], dict[str, Any]] = case_record) -> Path:
         """Send the results' records, wait for the file and rename it to path; OutputError if it fails."""
         assert self._sender is not None
-        self._put(("end", [case_record(r) for r in results]))
+        self._put(("end", [record(r) for r in results]))  # each case's info: the records results.json holds
         self._outbox.put(None)
         self._sender.join()
         kind, message = self._process.reply()

@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 import math
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -45,7 +45,8 @@ from afc_mujoco.sim.simulation import ScenarioResult
 
 # --- writing ---------------------------------------------------------------------------------------
 
-def write_recording(path: Path, results: Sequence[ScenarioResult], *, command: str) -> Path:
+def write_recording(path: Path, results: Sequence[ScenarioResult], *, command: str,
+                    record: Callable[[ScenarioResult], dict[str, Any]] = case_record) -> Path:
     """Write the results' traces (simulated with keep_traces=True) and the default layout to path.
 
     All in this process, after the run; `StreamedRecording` writes the same file while the run
@@ -69,7 +70,7 @@ def write_recording(path: Path, results: Sequence[ScenarioResult], *, command: s
         log.start(command, versions())
         log.layout()
         log.rows(TraceRows.of_results(results))
-        log.end([case_record(r) for r in results])
+        log.end([record(r) for r in results])
         rec.disconnect()  # flushes and closes the file
         commit_file(temporary, path)
     except BaseException:

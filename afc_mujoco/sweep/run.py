@@ -37,7 +37,8 @@ from typing import Any, Protocol, TextIO
 from afc_mujoco.errors import AfcMujocoError, Interrupted
 from afc_mujoco.limits import check_sweep, steps
 from afc_mujoco.outputs import OutputFolder
-from afc_mujoco.results import case_record, versions, write_atomic, write_json
+from afc_mujoco.paper.bench import paper_record
+from afc_mujoco.results import versions, write_atomic, write_json
 from afc_mujoco.sim.metrics import TrackingMetrics
 from afc_mujoco.sim.simulation import ScenarioResult
 from afc_mujoco.sweep.executors import DEFAULT_BATCH_SIZE, Batch, Executor, plan_batches
@@ -243,7 +244,7 @@ def write_results(out: Path, plan: Plan, scenarios: Sequence[Any], records: dict
         point, record = plan.points[index], records[index]
         writer.writerow([index, *(format_value(point.get(name)) for name in names),
                          *(format_value(record[name]) for name in METRICS)])
-        rows.append({"index": index, "sweep": point, **case_record(_result_of(scenarios[index], record))})
+        rows.append({"index": index, "sweep": point, **paper_record(_result_of(scenarios[index], record))})
     payload: dict[str, Any] = {
         "format": RESULTS_FORMAT,
         "versions": versions(),
