@@ -10,7 +10,8 @@ from rich.console import Console
 
 from afc_mujoco.sweep.executors import run_batch
 from afc_mujoco.sweep.figures import default_figures, left_out
-from afc_mujoco.sweep.run import PlainProgress, RichProgress, SweepInterrupted, run_sweep
+from afc_mujoco.sweep.progress import PlainProgress, RichProgress
+from afc_mujoco.sweep.run import SweepInterrupted, run_sweep
 from afc_mujoco.sweep.spec import FigureSpec, build_spec
 
 GRID = ["afc.c=0.5,0.8,1.5", "disturbance=none,torque", "payload_mass_kg=0.1,0.4", "duration_s=0.3"]

@@ -16,7 +16,8 @@ from rich.table import Table
 from afc_mujoco.limits import local_workers
 from afc_mujoco.sweep.executors import DEFAULT_BATCH_SIZE, DaskExecutor, LocalExecutor
 from afc_mujoco.sweep.parameters import SweepError, parameter_table
-from afc_mujoco.sweep.run import PlainProgress, RichProgress, SweepProgress, run_sweep
+from afc_mujoco.sweep.progress import PlainProgress, RichProgress, SweepProgress
+from afc_mujoco.sweep.run import run_sweep
 from afc_mujoco.sweep.spec import build_spec
 
 
