@@ -31,3 +31,19 @@ def test_python_api_example_runs_and_prints_each_scenario() -> None:
 def test_user_controller_example_is_the_shipped_file() -> None:
     code = _block_after("### Your own controller", "python")
     assert code == (ROOT / "benchmarks" / "examples" / "critical_pd.py").read_text()
+
+
+def test_user_controller_example_runs_in_bench_run_and_sweep(run_cli, tmp_path: Path) -> None:
+    reference = f"{ROOT / 'benchmarks' / 'examples' / 'critical_pd.py'}:CriticalPD"
+    short = ["--duration", "0.3", "--no-record"]
+    assert run_cli("run", *short, "--controller", reference, "-p", "critical_pd.kp=900", "--out",
+                   str(tmp_path / "run"))[0] == 0
+    assert run_cli("bench", *short, "--controllers", f"afc,{reference}", "--out", str(tmp_path / "bench"))[0] == 0
+    code, _, err = run_cli("sweep", "-p", f"controller={reference}", "-p", "critical_pd.kp=300,900", "-p",
+                           "duration_s=0.3", "--workers", "1", "--no-figures", "--out", str(tmp_path / "sweep"))
+    assert code == 0, err
+    import json
+    cases = json.loads((tmp_path / "bench" / "results.json").read_text())["cases"]
+    assert {c["controller"] for c in cases} == {"afc", "critical_pd"}
+    rows = json.loads((tmp_path / "sweep" / "results.json").read_text())["scenarios"]
+    assert [r["parameters"]["gains"]["kp"] for r in rows] == [300.0, 900.0]
