@@ -19,13 +19,12 @@ import numpy as np
 
 from afc_mujoco.controllers.base import (
     CONTROLLERS,
-    Controller,
     ControllerContext,
     Measurement,
     ReferenceSample,
     model_param,
 )
-from afc_mujoco.controllers.outer_loop import kd_param, kp_param, reference_acceleration
+from afc_mujoco.controllers.outer_loop import OuterLoopController, kd_param, kp_param
 from afc_mujoco.parameters import Parameters, param
 
 
@@ -67,7 +66,7 @@ def afc_current(qdd_ref: np.ndarray, qdd: np.ndarray, torque: np.ndarray, diag_h
 
 
 @CONTROLLERS.register
-class AFCController(Controller):
+class AFCController(OuterLoopController):
     """Active Force Control of a set of arms (per-arm gains)."""
 
     name = "afc"
@@ -78,16 +77,11 @@ class AFCController(Controller):
 
     def __init__(self, params: Sequence[AFCGains], context: ControllerContext) -> None:
         super().__init__(params, context)
-        self.kp, self.kd, self.c, self.kc = (self.per_joint(f) for f in ("kp", "kd", "c", "kc"))
-        self.feedforward = self.per_joint("feedforward") if any(p.feedforward for p in params) else None
-        self.kt = context.kt
-        self.dynamics = context.dynamics(params[0].model)
-        self.qdd_ref, self.scratch, self.current = (np.zeros_like(self.kp) for _ in range(3))
+        self.c, self.kc = self.per_joint("c"), self.per_joint("kc")
 
     def currents(self, m: Measurement, ref: ReferenceSample) -> np.ndarray:
         """Motor currents (n, joints) [A]; IN and Td* in self.signals."""
-        reference_acceleration(m.q, m.qd, ref.q, ref.qd, ref.qdd, self.kp, self.kd, self.feedforward,
-                               self.qdd_ref, self.scratch)
+        self.reference(m, ref)
         return afc_current(self.qdd_ref, m.qdd, m.torque, self.dynamics.inertia_diagonal(m.q), self.c, self.kc,
                            self.kt, self.signals["inertia_estimate_kgm2"], self.signals["disturbance_estimate_nm"],
                            self.current, self.scratch)

@@ -13,20 +13,17 @@ CTC from a model, AFC from measurements. Check (tests): at the reference state i
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from afc_mujoco.controllers.base import (
     CONTROLLERS,
-    Controller,
-    ControllerContext,
     Measurement,
     ReferenceSample,
     model_param,
 )
-from afc_mujoco.controllers.outer_loop import kd_param, kp_param, reference_acceleration
+from afc_mujoco.controllers.outer_loop import OuterLoopController, kd_param, kp_param
 from afc_mujoco.parameters import Parameters
 
 
@@ -41,25 +38,17 @@ class CTCGains(Parameters):
 
 
 @CONTROLLERS.register
-class CTCController(Controller):
+class CTCController(OuterLoopController):
     """Computed-torque control of a set of arms (per-arm gains)."""
 
     name = "ctc"
     label = "CTC"
     color = (148, 103, 189)  # purple
     parameters = CTCGains
-
-    def __init__(self, params: Sequence[CTCGains], context: ControllerContext) -> None:
-        super().__init__(params, context)
-        self.kp, self.kd = self.per_joint("kp"), self.per_joint("kd")
-        self.feedforward = np.ones_like(self.kp)
-        self.kt = context.kt
-        self.dynamics = context.dynamics(params[0].model)
-        self.qdd_ref, self.scratch, self.current = (np.zeros_like(self.kp) for _ in range(3))
+    always_feedforward = True
 
     def currents(self, m: Measurement, ref: ReferenceSample) -> np.ndarray:
         """I = inverse dynamics(q, q̇, θ̈ref) / Kt (n, joints) [A]."""
-        reference_acceleration(m.q, m.qd, ref.q, ref.qd, ref.qdd, self.kp, self.kd, self.feedforward,
-                               self.qdd_ref, self.scratch)
+        self.reference(m, ref)
         np.divide(self.dynamics.inverse_dynamics(m.q, m.qd, self.qdd_ref), self.kt, out=self.current)
         return self.current

@@ -22,13 +22,12 @@ import numpy as np
 from afc_mujoco.controllers.afc import c_param, feedforward_param
 from afc_mujoco.controllers.base import (
     CONTROLLERS,
-    Controller,
     ControllerContext,
     Measurement,
     ReferenceSample,
     model_param,
 )
-from afc_mujoco.controllers.outer_loop import kd_param, kp_param, reference_acceleration
+from afc_mujoco.controllers.outer_loop import OuterLoopController, kd_param, kp_param
 from afc_mujoco.parameters import Parameters, param
 
 
@@ -65,7 +64,7 @@ def dob_torque(qdd_ref: np.ndarray, qdd: np.ndarray, diag_h: np.ndarray, c: np.n
 
 
 @CONTROLLERS.register
-class DOBController(Controller):
+class DOBController(OuterLoopController):
     """Disturbance-observer control of a set of arms (per-arm gains)."""
 
     name = "dob"
@@ -76,19 +75,14 @@ class DOBController(Controller):
 
     def __init__(self, params: Sequence[DOBGains], context: ControllerContext) -> None:
         super().__init__(params, context)
-        self.kp, self.kd, self.c = (self.per_joint(f) for f in ("kp", "kd", "c"))
-        self.feedforward = self.per_joint("feedforward") if any(p.feedforward for p in params) else None
+        self.c = self.per_joint("c")
         self.alpha = q_filter_gain(self.per_joint("cutoff_rad_s"), context.timestep_s)
-        self.kt = context.kt
-        self.dynamics = context.dynamics(params[0].model)
         self.torque = np.zeros_like(self.kp)  # τ_{k−1}
         self.signals["disturbance_estimate_nm"][...] = 0.0  # d̂_0
-        self.qdd_ref, self.scratch, self.current = (np.zeros_like(self.kp) for _ in range(3))
 
     def currents(self, m: Measurement, ref: ReferenceSample) -> np.ndarray:
         """I = τ_k / Kt (n, joints) [A]; M̄ and d̂ in self.signals."""
-        reference_acceleration(m.q, m.qd, ref.q, ref.qd, ref.qdd, self.kp, self.kd, self.feedforward,
-                               self.qdd_ref, self.scratch)
+        self.reference(m, ref)
         dob_torque(self.qdd_ref, m.qdd, self.dynamics.inertia_diagonal(m.q), self.c, self.alpha, self.torque,
                    self.signals["inertia_estimate_kgm2"], self.signals["disturbance_estimate_nm"], self.scratch)
         np.divide(self.torque, self.kt, out=self.current)

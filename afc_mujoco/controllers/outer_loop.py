@@ -7,9 +7,13 @@ that they differ only in how they turn θ̈ref into a torque.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from typing import ClassVar
+
 import numpy as np
 
-from afc_mujoco.parameters import param
+from afc_mujoco.controllers.base import Controller, ControllerContext, Measurement, ReferenceSample
+from afc_mujoco.parameters import Parameters, param
 
 PAPER_KP_S2 = 750.0  # the paper's AFC outer loop
 PAPER_KD_S1 = 500.0
@@ -41,3 +45,28 @@ def reference_acceleration(q: np.ndarray, qd: np.ndarray, q_ref: np.ndarray, qd_
         np.multiply(feedforward, qdd_ref, out=scratch)
         out += scratch
     return out
+
+
+class OuterLoopController(Controller):
+    """Base of the controllers on this outer loop (AFC, CTC, TDC, DOB): per-arm Kp, Kd (and
+    feed-forward, always on where `always_feedforward`), the assumed Kt, the dynamics model the
+    parameters' `model` names, and the buffers of θ̈ref and the current, each (n, joints)."""
+
+    always_feedforward: ClassVar[bool] = False
+
+    def __init__(self, params: Sequence[Parameters], context: ControllerContext) -> None:
+        super().__init__(params, context)
+        self.kp, self.kd = self.per_joint("kp"), self.per_joint("kd")
+        if self.always_feedforward:
+            self.feedforward: np.ndarray | None = np.ones_like(self.kp)
+        else:
+            on = any(p.feedforward for p in params)  # type: ignore[attr-defined]
+            self.feedforward = self.per_joint("feedforward") if on else None
+        self.kt = context.kt
+        self.dynamics = context.dynamics(params[0].model)  # type: ignore[attr-defined]
+        self.qdd_ref, self.scratch, self.current = (np.zeros_like(self.kp) for _ in range(3))
+
+    def reference(self, m: Measurement, ref: ReferenceSample) -> np.ndarray:
+        """θ̈ref (n, joints) [rad/s^2] of this instant, into self.qdd_ref."""
+        return reference_acceleration(m.q, m.qd, ref.q, ref.qd, ref.qdd, self.kp, self.kd, self.feedforward,
+                                      self.qdd_ref, self.scratch)

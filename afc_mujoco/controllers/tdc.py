@@ -21,13 +21,12 @@ import numpy as np
 from afc_mujoco.controllers.afc import c_param
 from afc_mujoco.controllers.base import (
     CONTROLLERS,
-    Controller,
     ControllerContext,
     Measurement,
     ReferenceSample,
     model_param,
 )
-from afc_mujoco.controllers.outer_loop import kd_param, kp_param, reference_acceleration
+from afc_mujoco.controllers.outer_loop import OuterLoopController, kd_param, kp_param
 from afc_mujoco.parameters import Parameters
 
 
@@ -54,28 +53,24 @@ def tdc_torque(qdd_ref: np.ndarray, qdd: np.ndarray, diag_h: np.ndarray, c: np.n
 
 
 @CONTROLLERS.register
-class TDCController(Controller):
+class TDCController(OuterLoopController):
     """Time-delay control of a set of arms (per-arm gains)."""
 
     name = "tdc"
     label = "TDC"
     color = (255, 127, 14)  # orange
     parameters = TDCGains
+    always_feedforward = True
     signals_exposed = ("disturbance_estimate_nm", "inertia_estimate_kgm2")
 
     def __init__(self, params: Sequence[TDCGains], context: ControllerContext) -> None:
         super().__init__(params, context)
-        self.kp, self.kd, self.c = (self.per_joint(f) for f in ("kp", "kd", "c"))
-        self.feedforward = np.ones_like(self.kp)
-        self.kt = context.kt
-        self.dynamics = context.dynamics(params[0].model)
+        self.c = self.per_joint("c")
         self.torque = np.zeros_like(self.kp)  # τ_{k−1}: nothing commanded before the first step
-        self.qdd_ref, self.scratch, self.current = (np.zeros_like(self.kp) for _ in range(3))
 
     def currents(self, m: Measurement, ref: ReferenceSample) -> np.ndarray:
         """I = τ_k / Kt (n, joints) [A]; M̄ and τ_{k−1} − M̄ θ̈_{k−1} in self.signals."""
-        reference_acceleration(m.q, m.qd, ref.q, ref.qd, ref.qdd, self.kp, self.kd, self.feedforward,
-                               self.qdd_ref, self.scratch)
+        self.reference(m, ref)
         tdc_torque(self.qdd_ref, m.qdd, self.dynamics.inertia_diagonal(m.q), self.c, self.torque,
                    self.signals["inertia_estimate_kgm2"], self.signals["disturbance_estimate_nm"], self.scratch)
         np.divide(self.torque, self.kt, out=self.current)
