@@ -24,3 +24,21 @@ def run_cli(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str])
         return (code if isinstance(code, int) else 1), out, err
 
     return invoke
+
+
+@pytest.fixture(autouse=True)
+def isolated_registries(monkeypatch: pytest.MonkeyPatch):
+    """Parts a test registers (a user's controller from a file), and the modules it imports for them,
+    are gone after it: later tests see only the built-in parts (sweep columns follow the registry)."""
+    from afc_mujoco.controllers import CONTROLLERS
+    from afc_mujoco.disturbances import DISTURBANCES
+
+    for registry in (CONTROLLERS, DISTURBANCES):
+        for state in ("_parts", "_references"):  # what it knows, and the references it has loaded
+            if hasattr(registry, state):
+                monkeypatch.setattr(registry, state, dict(getattr(registry, state)))
+    before = set(sys.modules)
+    yield
+    for name in set(sys.modules) - before:
+        if name.startswith(("afc_mujoco_user_", "user_parts_")):
+            del sys.modules[name]

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import sys
 import textwrap
 
 import numpy as np
@@ -21,20 +20,6 @@ from afc_mujoco.sim.scenario import Scenario, SimulationSettings
 from afc_mujoco.sim.simulation import simulate
 
 SETTINGS = SimulationSettings(timestep_s=0.001, integrator="rk4", duration_s=0.8)
-
-
-@pytest.fixture(autouse=True)
-def isolated_registries(monkeypatch):
-    """Parts a test registers, and the modules it imports from its files, are gone after it."""
-    for registry in (CONTROLLERS, DISTURBANCES):
-        for state in ("_parts", "_references"):  # what it knows, and the references it has loaded
-            if hasattr(registry, state):
-                monkeypatch.setattr(registry, state, dict(getattr(registry, state)))
-    before = set(sys.modules)
-    yield
-    for name in set(sys.modules) - before:
-        if name.startswith(("afc_mujoco_user_", "user_parts_")):
-            del sys.modules[name]
 
 
 USER_PD = '''
