@@ -82,18 +82,26 @@ def versions() -> dict[str, str]:
 def case_record(result: ScenarioResult, *, paper_mean_error_m: float | None = None) -> dict[str, Any]:
     """One scenario's JSON record: identity, all parameters, verdict, metrics, and the published value
     it is compared with (given by the caller: `paper.table.paper_mean_error_m`; None: none)."""
-    scenario, metrics = result.scenario, result.metrics
+    scenario = result.scenario
     return {
         "controller": scenario.controller_name,
         "disturbance": scenario.disturbance_name,
         "parameters": scenario.parameters(),
+        **outcome(result),
+        "paper_mean_error_m": paper_mean_error_m,
+    }
+
+
+def outcome(result: ScenarioResult) -> dict[str, Any]:
+    """What a run measured: verdict, divergence time [s], track-error metrics [m], peak current [A]."""
+    metrics = result.metrics
+    return {
         "stable": result.stable,
         "diverged_at_s": result.diverged_at_s,
         "mean_error_m": metrics.mean_error_m if metrics else None,
         "rms_error_m": metrics.rms_error_m if metrics else None,
         "max_error_m": metrics.max_error_m if metrics else None,
         "peak_current_a": result.peak_current_a,
-        "paper_mean_error_m": paper_mean_error_m,
     }
 
 

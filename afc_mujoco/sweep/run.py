@@ -37,7 +37,7 @@ from afc_mujoco.errors import AfcMujocoError, Interrupted
 from afc_mujoco.limits import check_sweep, steps
 from afc_mujoco.outputs import OutputFolder
 from afc_mujoco.paper.bench import paper_record
-from afc_mujoco.results import versions, write_atomic, write_json
+from afc_mujoco.results import outcome, versions, write_atomic, write_json
 from afc_mujoco.sim.metrics import TrackingMetrics
 from afc_mujoco.sim.simulation import ScenarioResult
 from afc_mujoco.sweep.executors import DEFAULT_BATCH_SIZE, Batch, Executor, plan_batches
@@ -211,16 +211,7 @@ def _are_records(results: Any, indices: tuple[int, ...]) -> bool:
 
 def result_record(index: int, result: ScenarioResult) -> dict[str, Any]:
     """What a batch file keeps of one scenario's result."""
-    m = result.metrics
-    return {
-        "index": index,
-        "stable": result.stable,
-        "diverged_at_s": result.diverged_at_s,
-        "mean_error_m": m.mean_error_m if m else None,
-        "rms_error_m": m.rms_error_m if m else None,
-        "max_error_m": m.max_error_m if m else None,
-        "peak_current_a": result.peak_current_a,
-    }
+    return {"index": index, **outcome(result)}
 
 
 def _result_of(scenario: Any, record: dict[str, Any]) -> ScenarioResult:
