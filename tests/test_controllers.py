@@ -393,7 +393,7 @@ def test_pid_integral_is_clamped_and_unwinds_at_once():
     q, qd = np.full((1, 2), -e), np.zeros((1, 2))
     saturated_at = np.ceil(bound / (e * h)).astype(int)  # steps to reach the clamp
     for k in range(1, 5001):
-        tau = pid_torque(q, qd, q_ref, qd_ref, kp, ki, kd, integral, bound, h, out, scratch)
+        tau = pid_torque(q, qd, q_ref, qd_ref, kp, ki, kd, integral, -bound, bound, h, out, scratch)
         assert np.all(np.abs(ki * integral) <= limit * (1 + 1e-12))
         unclamped = k * e * h
         np.testing.assert_allclose(integral, np.minimum(unclamped, bound), rtol=1e-9)
@@ -402,7 +402,7 @@ def test_pid_integral_is_clamped_and_unwinds_at_once():
     np.testing.assert_allclose(ki * integral, limit, rtol=1e-12)
     q = np.full((1, 2), e)  # the error reverses
     for k in range(1, 11):
-        pid_torque(q, qd, q_ref, qd_ref, kp, ki, kd, integral, bound, h, out, scratch)
+        pid_torque(q, qd, q_ref, qd_ref, kp, ki, kd, integral, -bound, bound, h, out, scratch)
         np.testing.assert_allclose(integral, bound - k * e * h, rtol=1e-9)
 
 
@@ -416,7 +416,7 @@ def test_pid_with_a_vanishing_integral_limit_is_pd():
     for _ in range(100):
         q, qd = rng.normal(size=(3, 2)), rng.normal(size=(3, 2))
         q_ref, qd_ref = rng.normal(size=2), rng.normal(size=2)
-        tau = pid_torque(q, qd, q_ref, qd_ref, kp, ki, kd, integral, bound, H_S, out, scratch)
+        tau = pid_torque(q, qd, q_ref, qd_ref, kp, ki, kd, integral, -bound, bound, H_S, out, scratch)
         np.testing.assert_allclose(tau, pd_torque(q, qd, q_ref, qd_ref, kp, kd, pd_out, np.zeros((3, 2))),
                                    rtol=0, atol=2e-12)
 

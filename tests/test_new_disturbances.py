@@ -198,7 +198,7 @@ def _changed_batch(monkeypatch=None, set_const: bool = True):
     per_arm = [PayloadChange(mass_kg=0.5, time_s=0.0), None, PayloadChange(mass_kg=0.5, time_s=0.0)]
     applier = PayloadChange.applier(per_arm, batch, data)
     if not set_const:
-        monkeypatch.setattr(payload_module.mujoco, "mj_setConst", lambda model, data: None)
+        monkeypatch.setattr(payload_module, "mj_setConst", lambda model, data: None)
     applier.before_step(0, 0.0)
     return batch
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import time
@@ -19,6 +20,8 @@ from afc_mujoco.arms.arm import DEFAULT_ARM, default_arm
 from afc_mujoco.arms.path import CirclePath
 from afc_mujoco.controllers.afc import AFCController, AFCGains
 from afc_mujoco.errors import AfcMujocoError, Interrupted
+from afc_mujoco.kernel.law import ENGINE_VARIABLE
+from afc_mujoco.kernel.law import engine as choose_engine
 from afc_mujoco.limits import check_run
 from afc_mujoco.mujoco_warnings import silence_mujoco_warnings
 from afc_mujoco.outputs import OutputFolder
@@ -54,8 +57,14 @@ def _print_version(value: bool) -> None:
 def _main_options(
     version: Annotated[bool, typer.Option(
         "--version", callback=_print_version, is_eager=True, help="Print the version and exit.")] = False,
+    engine: Annotated[str | None, typer.Option(
+        "--engine", help="the simulation loop: auto (compiled where numba is installed and every part has a "
+                         "compiled form), compiled, or numpy; the same numbers either way "
+                         f"[default: ${ENGINE_VARIABLE}, else auto]")] = None,
 ) -> None:
     """Active Force Control vs PD on the Mailah-Hewit-Meeran two-link arm, simulated in MuJoCo."""
+    chosen = choose_engine(engine)  # a bad name or a missing numba: one line, before any work
+    os.environ[ENGINE_VARIABLE] = chosen  # read by every batch, in this process and in sweep workers
 
 Integrator = Enum("Integrator", {name: name for name in INTEGRATORS}, type=str)  # type: ignore[misc]
 

@@ -19,12 +19,13 @@ import numpy as np
 
 from afc_mujoco.controllers.base import (
     CONTROLLERS,
+    CompiledForm,
     ControllerContext,
-    Measurement,
-    ReferenceSample,
     model_param,
 )
-from afc_mujoco.controllers.outer_loop import OuterLoopController, kd_param, kp_param
+from afc_mujoco.controllers.dynamics import Dynamics, inertia_diagonal
+from afc_mujoco.controllers.outer_loop import OuterLoopController, kd_param, kp_param, reference_acceleration
+from afc_mujoco.kernel.law import law
 from afc_mujoco.parameters import Parameters, param
 
 
@@ -51,18 +52,31 @@ class AFCGains(Parameters):
     model: str = model_param()
 
 
+@law
 def afc_current(qdd_ref: np.ndarray, qdd: np.ndarray, torque: np.ndarray, diag_h: np.ndarray, c: np.ndarray,
                 kc: np.ndarray, kt: np.ndarray, inertia: np.ndarray, estimate: np.ndarray, current: np.ndarray,
                 scratch: np.ndarray) -> np.ndarray:
     """AFC's current (n, joints) [A] into current; IN into inertia and Td* into estimate (each (n, joints))."""
-    np.multiply(diag_h, c, out=inertia)
-    np.multiply(inertia, qdd, out=scratch)
-    np.subtract(torque, scratch, out=estimate)
-    np.multiply(inertia, qdd_ref, out=current)
-    np.multiply(kc, estimate, out=scratch)
+    np.multiply(diag_h, c, inertia)
+    np.multiply(inertia, qdd, scratch)
+    np.subtract(torque, scratch, estimate)
+    np.multiply(inertia, qdd_ref, current)
+    np.multiply(kc, estimate, scratch)
     current += scratch
     current /= kt
     return current
+
+
+@law
+def afc_currents(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, torque: np.ndarray, q_ref: np.ndarray,
+                 qd_ref: np.ndarray, qdd_ref: np.ndarray, kp: np.ndarray, kd: np.ndarray, feedforward: np.ndarray,
+                 use_feedforward: bool, qdd_ref_out: np.ndarray, scratch: np.ndarray, dynamics: Dynamics,
+                 c: np.ndarray, kc: np.ndarray, kt: np.ndarray, inertia: np.ndarray, estimate: np.ndarray,
+                 current: np.ndarray) -> np.ndarray:
+    """AFC's currents (n, joints) [A] at one instant: the outer loop, IN = c·diag(H(q)), then `afc_current`."""
+    reference_acceleration(q, qd, q_ref, qd_ref, qdd_ref, kp, kd, feedforward, use_feedforward, qdd_ref_out, scratch)
+    return afc_current(qdd_ref_out, qdd, torque, inertia_diagonal(dynamics, q), c, kc, kt, inertia, estimate,
+                       current, scratch)
 
 
 @CONTROLLERS.register
@@ -78,10 +92,6 @@ class AFCController(OuterLoopController):
     def __init__(self, params: Sequence[AFCGains], context: ControllerContext) -> None:
         super().__init__(params, context)
         self.c, self.kc = self.per_joint("c"), self.per_joint("kc")
-
-    def currents(self, m: Measurement, ref: ReferenceSample) -> np.ndarray:
-        """Motor currents (n, joints) [A]; IN and Td* in self.signals."""
-        self.reference(m, ref)
-        return afc_current(self.qdd_ref, m.qdd, m.torque, self.dynamics.inertia_diagonal(m.q), self.c, self.kc,
-                           self.kt, self.signals["inertia_estimate_kgm2"], self.signals["disturbance_estimate_nm"],
-                           self.current, self.scratch)
+        self.form = CompiledForm(afc_currents, (
+            *self.outer_loop, self.dynamics.handle, self.c, self.kc, self.kt, self.signals["inertia_estimate_kgm2"],
+            self.signals["disturbance_estimate_nm"], self.current))

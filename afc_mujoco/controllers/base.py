@@ -119,6 +119,45 @@ class Controller(ABC):
         """A scalar parameter of every arm as an (n, joints) array: no broadcasting in per-step arithmetic."""
         return np.array([[float(getattr(p, field))] * self.context.n_joints for p in self.params])
 
+    def compiled(self) -> CompiledForm | None:
+        """The form the compiled loop runs (default None: a batch with this controller takes the numpy path)."""
+        return None
+
+
+@dataclass(frozen=True)
+class CompiledForm:
+    """A controller as laws (`afc_mujoco.kernel.law`) and the arrays they work on, for both paths.
+
+    currents(q, qd, qdd, torque, q_ref, qd_ref, qdd_ref, *arguments) -> (n, joints) [A]: the
+    measurement and the reference sample, then the controller's own arrays (gains, state,
+    buffers, a `Dynamics` handle). commanded(current, *commanded_arguments), if not None, hears
+    what a saturated drive applied. estimate and inertia: the arrays of its exposed signals.
+    """
+
+    currents: Callable[..., np.ndarray]
+    arguments: tuple[object, ...]
+    commanded: Callable[..., None] | None = None
+    commanded_arguments: tuple[object, ...] = ()
+
+
+class LawController(Controller):
+    """A controller whose `currents` and `commanded` are laws (`form`), so that the compiled loop runs it too."""
+
+    form: CompiledForm
+
+    def currents(self, m: Measurement, ref: ReferenceSample) -> np.ndarray:
+        """Motor currents (n, joints) [A] by the law of `form`."""
+        form = self.form
+        return form.currents(m.q, m.qd, m.qdd, m.torque, ref.q, ref.qd, ref.qdd, *form.arguments)
+
+    def commanded(self, current: np.ndarray) -> None:
+        """What the saturated drive applied, to the law of `form` (if it has one)."""
+        if self.form.commanded is not None:
+            self.form.commanded(current, *self.form.commanded_arguments)
+
+    def compiled(self) -> CompiledForm:
+        return self.form
+
 
 def model_param() -> str:
     """The `model` parameter of a model-based controller: whose dynamics it computes."""

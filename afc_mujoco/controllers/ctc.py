@@ -13,17 +13,20 @@ CTC from a model, AFC from measurements. Check (tests): at the reference state i
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from afc_mujoco.controllers.base import (
     CONTROLLERS,
-    Measurement,
-    ReferenceSample,
+    CompiledForm,
+    ControllerContext,
     model_param,
 )
-from afc_mujoco.controllers.outer_loop import OuterLoopController, kd_param, kp_param
+from afc_mujoco.controllers.dynamics import Dynamics, inverse_dynamics
+from afc_mujoco.controllers.outer_loop import OuterLoopController, kd_param, kp_param, reference_acceleration
+from afc_mujoco.kernel.law import law
 from afc_mujoco.parameters import Parameters
 
 
@@ -47,8 +50,17 @@ class CTCController(OuterLoopController):
     parameters = CTCGains
     always_feedforward = True
 
-    def currents(self, m: Measurement, ref: ReferenceSample) -> np.ndarray:
-        """I = inverse dynamics(q, q̇, θ̈ref) / Kt (n, joints) [A]."""
-        self.reference(m, ref)
-        np.divide(self.dynamics.inverse_dynamics(m.q, m.qd, self.qdd_ref), self.kt, out=self.current)
-        return self.current
+    def __init__(self, params: Sequence[CTCGains], context: ControllerContext) -> None:
+        super().__init__(params, context)
+        self.form = CompiledForm(ctc_currents, (*self.outer_loop, self.dynamics.handle, self.kt, self.current))
+
+
+@law
+def ctc_currents(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, torque: np.ndarray, q_ref: np.ndarray,
+                 qd_ref: np.ndarray, qdd_ref: np.ndarray, kp: np.ndarray, kd: np.ndarray, feedforward: np.ndarray,
+                 use_feedforward: bool, qdd_ref_out: np.ndarray, scratch: np.ndarray, dynamics: Dynamics,
+                 kt: np.ndarray, current: np.ndarray) -> np.ndarray:
+    """I = inverse dynamics(q, q̇, θ̈ref) / Kt (n, joints) [A]."""
+    reference_acceleration(q, qd, q_ref, qd_ref, qdd_ref, kp, kd, feedforward, use_feedforward, qdd_ref_out, scratch)
+    np.divide(inverse_dynamics(dynamics, q, qd, qdd_ref_out), kt, current)
+    return current

@@ -22,12 +22,19 @@ import numpy as np
 from afc_mujoco.controllers.afc import c_param, feedforward_param
 from afc_mujoco.controllers.base import (
     CONTROLLERS,
+    CompiledForm,
     ControllerContext,
-    Measurement,
-    ReferenceSample,
     model_param,
 )
-from afc_mujoco.controllers.outer_loop import OuterLoopController, kd_param, kp_param
+from afc_mujoco.controllers.dynamics import Dynamics, inertia_diagonal
+from afc_mujoco.controllers.outer_loop import (
+    OuterLoopController,
+    applied_torque,
+    kd_param,
+    kp_param,
+    reference_acceleration,
+)
+from afc_mujoco.kernel.law import law
 from afc_mujoco.parameters import Parameters, param
 
 
@@ -49,16 +56,17 @@ def q_filter_gain(cutoff_rad_s: np.ndarray, timestep_s: float) -> np.ndarray:
     return -np.expm1(-cutoff_rad_s * timestep_s)
 
 
+@law
 def dob_torque(qdd_ref: np.ndarray, qdd: np.ndarray, diag_h: np.ndarray, c: np.ndarray, alpha: np.ndarray,
                torque: np.ndarray, inertia: np.ndarray, estimate: np.ndarray, scratch: np.ndarray) -> np.ndarray:
     """τ_k into torque (holding τ_{k−1} on entry); M̄ into inertia; d̂ (holding d̂_{k−1}) into estimate."""
-    np.multiply(diag_h, c, out=inertia)
-    np.multiply(inertia, qdd, out=scratch)
-    np.subtract(torque, scratch, out=scratch)  # d_raw
+    np.multiply(diag_h, c, inertia)
+    np.multiply(inertia, qdd, scratch)
+    np.subtract(torque, scratch, scratch)  # d_raw
     scratch -= estimate
     scratch *= alpha
     estimate += scratch
-    np.multiply(inertia, qdd_ref, out=torque)
+    np.multiply(inertia, qdd_ref, torque)
     torque += estimate
     return torque
 
@@ -80,17 +88,22 @@ class DOBController(OuterLoopController):
         self.torque = np.zeros_like(self.kp)  # τ_{k−1}
         self.signals["disturbance_estimate_nm"][...] = 0.0  # d̂_0
 
-    def currents(self, m: Measurement, ref: ReferenceSample) -> np.ndarray:
-        """I = τ_k / Kt (n, joints) [A]; M̄ and d̂ in self.signals."""
-        self.reference(m, ref)
-        dob_torque(self.qdd_ref, m.qdd, self.dynamics.inertia_diagonal(m.q), self.c, self.alpha, self.torque,
-                   self.signals["inertia_estimate_kgm2"], self.signals["disturbance_estimate_nm"], self.scratch)
-        np.divide(self.torque, self.kt, out=self.current)
-        return self.current
+        self.form = CompiledForm(
+            dob_currents, (*self.outer_loop, self.dynamics.handle, self.c, self.alpha, self.kt, self.torque,
+                           self.signals["inertia_estimate_kgm2"], self.signals["disturbance_estimate_nm"], self.current),
+            applied_torque, (self.current, self.kt, self.torque))
 
-    def commanded(self, current: np.ndarray) -> None:
-        """τ_{k−1} of the next instant is what the saturated drive applied, not what was asked (where the drive
-        cut the command: elsewhere τ_k stays as computed, since (τ/Kt)·Kt may differ from τ by a rounding)."""
-        np.multiply(current, self.kt, out=self.torque, where=current != self.current)
+
+@law
+def dob_currents(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, measured_torque: np.ndarray, q_ref: np.ndarray,
+                 qd_ref: np.ndarray, qdd_ref: np.ndarray, kp: np.ndarray, kd: np.ndarray, feedforward: np.ndarray,
+                 use_feedforward: bool, qdd_ref_out: np.ndarray, scratch: np.ndarray, dynamics: Dynamics,
+                 c: np.ndarray, alpha: np.ndarray, kt: np.ndarray, torque: np.ndarray, inertia: np.ndarray,
+                 estimate: np.ndarray, current: np.ndarray) -> np.ndarray:
+    """I = τ_k / Kt (n, joints) [A]; M̄ into inertia and d̂ into estimate. The torque sensor is not used."""
+    reference_acceleration(q, qd, q_ref, qd_ref, qdd_ref, kp, kd, feedforward, use_feedforward, qdd_ref_out, scratch)
+    dob_torque(qdd_ref_out, qdd, inertia_diagonal(dynamics, q), c, alpha, torque, inertia, estimate, scratch)
+    np.divide(torque, kt, current)
+    return current
 
 

@@ -8,17 +8,23 @@ Passive forces (springs, damping) and friction are not part of the rigid-body mo
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import mujoco
 import numpy as np
 
 from afc_mujoco.arms.model import BatchModel
+from afc_mujoco.kernel.law import law
+from afc_mujoco.kernel.mujoco_c import mj_comPos, mj_comVel, mj_crb, mj_kinematics, mj_rne
 
 
 class DynamicsModel:
     """Rigid-body dynamics of the arms `arms` of a batch model, as MuJoCo computes them.
 
     Every method takes (n, joints) arrays of the n arms of `arms` and returns (n, joints) or
-    (n, joints, joints) arrays; returned arrays are buffers refilled by the next call.
+    (n, joints, joints) arrays; returned arrays are buffers refilled by the next call. `handle`
+    holds what the laws below need (addresses and views of the controller's MjData), for
+    controllers whose laws compute dynamics themselves.
     """
 
     def __init__(self, batch: BatchModel, arms: slice) -> None:
@@ -28,64 +34,112 @@ class DynamicsModel:
         model = batch.model
         nj = batch.n_joints
         # In each CSR row of the lower triangle d.M the diagonal element comes last.
-        self.diagonal_adr = model.M_rowadr + model.M_rownnz - 1  # (nv,)
-        if not np.array_equal(model.M_colind[self.diagonal_adr], np.arange(model.nv)):
+        diagonal_adr = model.M_rowadr + model.M_rownnz - 1  # (nv,)
+        if not np.array_equal(model.M_colind[diagonal_adr], np.arange(model.nv)):
             raise RuntimeError("unexpected layout of MuJoCo's sparse inertia matrix")
-        self.diagonal = np.zeros((batch.n_arms, nj))  # (N, joints), refilled by each call
-        self.block_adr = _block_addresses(model, batch.n_arms, nj)  # (N, joints, joints) into d.M
-        self.blocks = np.zeros((batch.n_arms, nj, nj))
-        self.forces = np.zeros(model.nv)
-        self.armature = model.dof_armature.copy()  # rotor inertia [kg m^2]: in d.M, not in mj_rne's forces
-        self.has_armature = bool(self.armature.any())
-        self._q = batch.reshape(self.data.qpos)[arms]  # (n, joints) views into the controller's MjData
-        self._qd = batch.reshape(self.data.qvel)[arms]
-        self._qdd = batch.reshape(self.data.qacc)[arms]
-
-    def _positions(self, q: np.ndarray) -> None:
-        model, data = self.batch.model, self.data
-        self._q[...] = q
-        mujoco.mj_kinematics(model, data)
-        mujoco.mj_comPos(model, data)
+        forces = np.zeros(model.nv)
+        start, stop, _ = arms.indices(batch.n_arms)
+        armature = model.dof_armature.copy()  # rotor inertia [kg m^2]: in d.M, not in mj_rne's forces
+        self.handle = Dynamics(
+            model=model._address, data=self.data._address,
+            q=batch.reshape(self.data.qpos)[arms], qd=batch.reshape(self.data.qvel)[arms],
+            qdd=batch.reshape(self.data.qacc)[arms], acceleration=self.data.qacc, mass=self.data.M,
+            diagonal_adr=diagonal_adr, diagonal=np.zeros((batch.n_arms, nj)),
+            block_adr=_block_addresses(model, batch.n_arms, nj), blocks=np.zeros((batch.n_arms, nj, nj)),
+            forces=forces, forces_address=forces.ctypes.data, armature=armature,
+            has_armature=bool(armature.any()), start=start, stop=stop)
 
     def inertia_diagonal(self, q: np.ndarray) -> np.ndarray:
-        """diag(H(q)) (n, joints) [kg m^2, or kg for slides], read from MuJoCo's sparse inertia `d.M`.
-
-        The same numbers `mj_fullM` copies into its dense matrix, without the copy (whose cost grows
-        as the square of the batch).
-        """
-        self._positions(q)
-        mujoco.mj_crb(self.batch.model, self.data)
-        self.data.M.take(self.diagonal_adr, out=self.diagonal.reshape(-1))
-        return self.diagonal[self.arms]
+        """diag(H(q)) (n, joints) [kg m^2, or kg for slides] (see `inertia_diagonal`)."""
+        return inertia_diagonal(self.handle, q)
 
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """H(q) (n, joints, joints), symmetric, from `d.M` (tested equal to `mj_fullM`)."""
-        self._positions(q)
-        mujoco.mj_crb(self.batch.model, self.data)
-        self.data.M.take(self.block_adr, out=self.blocks)
-        return self.blocks[self.arms]
+        return mass_matrix(self.handle, q)
 
     def inverse_dynamics(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
-        """τ = H(q) q̈ + C(q, q̇) q̇ + g(q) (n, joints) [N m], by MuJoCo's recursive Newton-Euler (`mj_rne`)
-        plus the joints' armature times q̈ (as `mj_inverse` adds it: H holds it, the link recursion does not)."""
-        self._rne(q, qd, qdd, with_acceleration=True)
-        if self.has_armature:
-            self.forces += self.armature * self.data.qacc
-        return self.batch.reshape(self.forces)[self.arms]
+        """τ = H(q) q̈ + C(q, q̇) q̇ + g(q) (n, joints) [N m] (see `inverse_dynamics`)."""
+        return inverse_dynamics(self.handle, q, qd, qdd)
 
     def bias(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """C(q, q̇) q̇ + g(q) (n, joints) [N m]: `qfrc_bias` at the measured state."""
-        self._rne(q, qd, None, with_acceleration=False)
-        return self.batch.reshape(self.forces)[self.arms]
+        return bias(self.handle, q, qd)
 
-    def _rne(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray | None, *, with_acceleration: bool) -> None:
-        model, data = self.batch.model, self.data
-        self._positions(q)
-        self._qd[...] = qd
-        if qdd is not None:
-            self._qdd[...] = qdd
-        mujoco.mj_comVel(model, data)
-        mujoco.mj_rne(model, data, int(with_acceleration), self.forces)
+
+class Dynamics(NamedTuple):
+    """What the dynamics laws work on: a controller's MjData (addresses, and views of its arms), buffers."""
+
+    model: int  # MjModel address
+    data: int  # MjData address
+    q: np.ndarray  # (n, joints) views of the arms' qpos, qvel, qacc in the controller's MjData
+    qd: np.ndarray
+    qdd: np.ndarray
+    acceleration: np.ndarray  # d.qacc (nv,)
+    mass: np.ndarray  # d.M, MuJoCo's sparse lower triangle of H
+    diagonal_adr: np.ndarray  # (nv,) where each diagonal element sits in d.M (last in its CSR row)
+    diagonal: np.ndarray  # (N, joints) buffer
+    block_adr: np.ndarray  # (N, joints, joints) addresses in d.M of each arm's block of H
+    blocks: np.ndarray  # (N, joints, joints) buffer
+    forces: np.ndarray  # (nv,) mj_rne's result
+    forces_address: int
+    armature: np.ndarray  # (nv,) [kg m^2]
+    has_armature: bool
+    start: int  # the arms start … stop − 1 of the batch
+    stop: int
+
+
+@law
+def _positions(dyn: Dynamics, q: np.ndarray) -> None:
+    dyn.q[:, :] = q
+    mj_kinematics(dyn.model, dyn.data)
+    mj_comPos(dyn.model, dyn.data)
+
+
+@law
+def inertia_diagonal(dyn: Dynamics, q: np.ndarray) -> np.ndarray:
+    """diag(H(q)) (n, joints) read from MuJoCo's sparse inertia `d.M` after `mj_crb`.
+
+    The same numbers `mj_fullM` copies into its dense matrix, without the copy (whose cost grows
+    as the square of the batch).
+    """
+    _positions(dyn, q)
+    mj_crb(dyn.model, dyn.data)
+    dyn.diagonal.reshape(-1)[:] = dyn.mass[dyn.diagonal_adr]
+    return dyn.diagonal[dyn.start:dyn.stop]
+
+
+@law
+def mass_matrix(dyn: Dynamics, q: np.ndarray) -> np.ndarray:
+    """H(q) (n, joints, joints) from `d.M`, both triangles."""
+    _positions(dyn, q)
+    mj_crb(dyn.model, dyn.data)
+    dyn.blocks.reshape(-1)[:] = dyn.mass[dyn.block_adr.reshape(-1)]
+    return dyn.blocks[dyn.start:dyn.stop]
+
+
+@law
+def inverse_dynamics(dyn: Dynamics, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
+    """τ = H(q) q̈ + C(q, q̇) q̇ + g(q) (n, joints) [N m], by MuJoCo's recursive Newton-Euler (`mj_rne`)
+    plus the joints' armature times q̈ (as `mj_inverse` adds it: H holds it, the link recursion does not)."""
+    _positions(dyn, q)
+    dyn.qd[:, :] = qd
+    dyn.qdd[:, :] = qdd
+    mj_comVel(dyn.model, dyn.data)
+    mj_rne(dyn.model, dyn.data, 1, dyn.forces_address)
+    if dyn.has_armature:
+        forces = dyn.forces
+        forces += dyn.armature * dyn.acceleration
+    return dyn.forces.reshape(dyn.diagonal.shape)[dyn.start:dyn.stop]
+
+
+@law
+def bias(dyn: Dynamics, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+    """C(q, q̇) q̇ + g(q) (n, joints) [N m]: `mj_rne` without acceleration."""
+    _positions(dyn, q)
+    dyn.qd[:, :] = qd
+    mj_comVel(dyn.model, dyn.data)
+    mj_rne(dyn.model, dyn.data, 0, dyn.forces_address)
+    return dyn.forces.reshape(dyn.diagonal.shape)[dyn.start:dyn.stop]
 
 
 def _block_addresses(model: mujoco.MjModel, n_arms: int, nj: int) -> np.ndarray:

@@ -12,7 +12,8 @@ from typing import ClassVar
 
 import numpy as np
 
-from afc_mujoco.controllers.base import Controller, ControllerContext, Measurement, ReferenceSample
+from afc_mujoco.controllers.base import ControllerContext, LawController
+from afc_mujoco.kernel.law import law
 from afc_mujoco.parameters import Parameters, param
 
 PAPER_KP_S2 = 750.0  # the paper's AFC outer loop
@@ -29,28 +30,38 @@ def kd_param() -> float:
     return param(PAPER_KD_S1, unit="s^-1", low=0.0, low_open=True, help="outer-loop velocity gain Kd")
 
 
+@law
 def reference_acceleration(q: np.ndarray, qd: np.ndarray, q_ref: np.ndarray, qd_ref: np.ndarray,
-                           qdd_ref: np.ndarray, kp: np.ndarray, kd: np.ndarray, feedforward: np.ndarray | None,
-                           out: np.ndarray, scratch: np.ndarray) -> np.ndarray:
-    """θ̈ref (n, joints) [rad/s^2] into out; feedforward (n, joints) of 0/1 per arm, or None for none.
+                           qdd_ref: np.ndarray, kp: np.ndarray, kd: np.ndarray, feedforward: np.ndarray,
+                           use_feedforward: bool, out: np.ndarray, scratch: np.ndarray) -> np.ndarray:
+    """θ̈ref (n, joints) [rad/s^2] into out; feedforward (n, joints) of 0/1 per arm, used if use_feedforward.
 
     q, qd: measured (n, joints); q_ref, qd_ref, qdd_ref: the reference (joints,); kp, kd: (n, joints).
     """
-    np.subtract(q_ref, q, out=out)
+    np.subtract(q_ref, q, out)
     out *= kp
-    np.subtract(qd_ref, qd, out=scratch)
+    np.subtract(qd_ref, qd, scratch)
     scratch *= kd
     out += scratch
-    if feedforward is not None:
-        np.multiply(feedforward, qdd_ref, out=scratch)
+    if use_feedforward:
+        np.multiply(feedforward, qdd_ref, scratch)
         out += scratch
     return out
 
 
-class OuterLoopController(Controller):
+@law
+def applied_torque(current: np.ndarray, asked: np.ndarray, kt: np.ndarray, torque: np.ndarray) -> None:
+    """τ_{k−1} of the next instant (into torque) is what the saturated drive applied, current·Kt, where the drive
+    cut the command (current ≠ asked); elsewhere τ_k stays as computed, since (τ/Kt)·Kt may differ from τ by a
+    rounding. For the laws that use their own last command (TDC, DOB)."""
+    torque[:, :] = np.where(current != asked, current * kt, torque)
+
+
+class OuterLoopController(LawController):
     """Base of the controllers on this outer loop (AFC, CTC, TDC, DOB): per-arm Kp, Kd (and
     feed-forward, always on where `always_feedforward`), the assumed Kt, the dynamics model the
-    parameters' `model` names, and the buffers of θ̈ref and the current, each (n, joints)."""
+    parameters' `model` names, and the buffers of θ̈ref and the current, each (n, joints).
+    `outer_loop` is the arguments of `reference_acceleration` after the reference, for the laws."""
 
     always_feedforward: ClassVar[bool] = False
 
@@ -58,15 +69,11 @@ class OuterLoopController(Controller):
         super().__init__(params, context)
         self.kp, self.kd = self.per_joint("kp"), self.per_joint("kd")
         if self.always_feedforward:
-            self.feedforward: np.ndarray | None = np.ones_like(self.kp)
+            self.feedforward, use_feedforward = np.ones_like(self.kp), True
         else:
-            on = any(p.feedforward for p in params)  # type: ignore[attr-defined]
-            self.feedforward = self.per_joint("feedforward") if on else None
+            self.feedforward = self.per_joint("feedforward")
+            use_feedforward = any(p.feedforward for p in params)  # type: ignore[attr-defined]
         self.kt = context.kt
         self.dynamics = context.dynamics(params[0].model)  # type: ignore[attr-defined]
         self.qdd_ref, self.scratch, self.current = (np.zeros_like(self.kp) for _ in range(3))
-
-    def reference(self, m: Measurement, ref: ReferenceSample) -> np.ndarray:
-        """θ̈ref (n, joints) [rad/s^2] of this instant, into self.qdd_ref."""
-        return reference_acceleration(m.q, m.qd, ref.q, ref.qd, ref.qdd, self.kp, self.kd, self.feedforward,
-                                      self.qdd_ref, self.scratch)
+        self.outer_loop = (self.kp, self.kd, self.feedforward, use_feedforward, self.qdd_ref, self.scratch)

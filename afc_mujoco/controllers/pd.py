@@ -11,7 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from afc_mujoco.controllers.base import CONTROLLERS, Controller, ControllerContext, Measurement, ReferenceSample
+from afc_mujoco.controllers.base import CONTROLLERS, CompiledForm, ControllerContext, LawController
+from afc_mujoco.kernel.law import law
 from afc_mujoco.parameters import Parameters, param
 
 
@@ -24,19 +25,30 @@ class PDGains(Parameters):
     kd: float = param(2.5, unit="N m s/rad", low=0.0, low_open=True, help="PD velocity gain Kd")
 
 
+@law
 def pd_torque(q: np.ndarray, qd: np.ndarray, q_ref: np.ndarray, qd_ref: np.ndarray, kp: np.ndarray,
               kd: np.ndarray, out: np.ndarray, scratch: np.ndarray) -> np.ndarray:
     """τ (n, joints) [N m] into out: Kp (θd − θ) + Kd (θ̇d − θ̇)."""
-    np.subtract(q_ref, q, out=out)
+    np.subtract(q_ref, q, out)
     out *= kp
-    np.subtract(qd_ref, qd, out=scratch)
+    np.subtract(qd_ref, qd, scratch)
     scratch *= kd
     out += scratch
     return out
 
 
+@law
+def pd_currents(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, torque: np.ndarray, q_ref: np.ndarray,
+                qd_ref: np.ndarray, qdd_ref: np.ndarray, kp: np.ndarray, kd: np.ndarray, kt: np.ndarray,
+                current: np.ndarray, scratch: np.ndarray) -> np.ndarray:
+    """I = τ / Kt (n, joints) [A]."""
+    pd_torque(q, qd, q_ref, qd_ref, kp, kd, current, scratch)
+    current /= kt
+    return current
+
+
 @CONTROLLERS.register
-class PDController(Controller):
+class PDController(LawController):
     """PD joint control of a set of arms (per-arm gains)."""
 
     name = "pd"
@@ -49,9 +61,4 @@ class PDController(Controller):
         self.kp, self.kd, self.kt = self.per_joint("kp"), self.per_joint("kd"), context.kt  # (n, joints)
         self.current = np.zeros_like(self.kp)
         self.scratch = np.zeros_like(self.kp)
-
-    def currents(self, m: Measurement, ref: ReferenceSample) -> np.ndarray:
-        """I = τ / Kt (n, joints) [A]."""
-        pd_torque(m.q, m.qd, ref.q, ref.qd, self.kp, self.kd, self.current, self.scratch)
-        self.current /= self.kt
-        return self.current
+        self.form = CompiledForm(pd_currents, (self.kp, self.kd, self.kt, self.current, self.scratch))

@@ -21,14 +21,14 @@ import numpy as np
 
 from afc_mujoco.controllers.base import (
     CONTROLLERS,
-    Controller,
+    CompiledForm,
     ControllerContext,
-    Measurement,
-    ReferenceSample,
+    LawController,
     model_param,
 )
 from afc_mujoco.controllers.outer_loop import PAPER_KP_S2
 from afc_mujoco.controllers.pd import pd_torque
+from afc_mujoco.kernel.law import law
 from afc_mujoco.parameters import Parameters, param
 
 
@@ -50,22 +50,43 @@ def pid_gains(bandwidth_rad_s: np.ndarray, inertia: np.ndarray) -> tuple[np.ndar
     return 3.0 * w * w * inertia, w * w * w * inertia, 3.0 * w * inertia
 
 
+@law
 def pid_torque(q: np.ndarray, qd: np.ndarray, q_ref: np.ndarray, qd_ref: np.ndarray, kp: np.ndarray,
-               ki: np.ndarray, kd: np.ndarray, integral: np.ndarray, integral_bound: np.ndarray, h: float,
-               out: np.ndarray, scratch: np.ndarray) -> np.ndarray:
-    """τ (n, joints) [N m] into out; integral (n, joints) [rad s] is advanced by e·h and clamped to ±bound."""
+               ki: np.ndarray, kd: np.ndarray, integral: np.ndarray, integral_low: np.ndarray,
+               integral_high: np.ndarray, h: float, out: np.ndarray, scratch: np.ndarray) -> np.ndarray:
+    """τ (n, joints) [N m] into out; integral (n, joints) [rad s] is advanced by e·h and clamped to its bounds."""
     pd_torque(q, qd, q_ref, qd_ref, kp, kd, out, scratch)
-    np.subtract(q_ref, q, out=scratch)
+    np.subtract(q_ref, q, scratch)
     scratch *= h
     integral += scratch
-    np.clip(integral, -integral_bound, integral_bound, out=integral)
-    np.multiply(ki, integral, out=scratch)
+    np.clip(integral, integral_low, integral_high, integral)
+    np.multiply(ki, integral, scratch)
     out += scratch
     return out
 
 
+@law
+def pid_currents(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, torque: np.ndarray, q_ref: np.ndarray,
+                 qd_ref: np.ndarray, qdd_ref: np.ndarray, kp: np.ndarray, ki: np.ndarray, kd: np.ndarray,
+                 integral: np.ndarray, integral_before: np.ndarray, integral_low: np.ndarray,
+                 integral_high: np.ndarray, h: float, kt: np.ndarray, current: np.ndarray,
+                 scratch: np.ndarray) -> np.ndarray:
+    """I = τ / Kt (n, joints) [A]; the integral before this instant into integral_before."""
+    integral_before[:, :] = integral
+    pid_torque(q, qd, q_ref, qd_ref, kp, ki, kd, integral, integral_low, integral_high, h, current, scratch)
+    current /= kt
+    return current
+
+
+@law
+def pid_commanded(current: np.ndarray, asked: np.ndarray, integral: np.ndarray, integral_before: np.ndarray) -> None:
+    """Anti-windup at a saturated drive (conditional integration): where the drive cut the command
+    (current ≠ asked), this instant's integration is undone."""
+    integral[:, :] = np.where(current != asked, integral_before, integral)
+
+
 @CONTROLLERS.register
-class PIDController(Controller):
+class PIDController(LawController):
     """PID joint control of a set of arms, gains from the tuning rule of the module docstring."""
 
     name = "pid"
@@ -78,21 +99,12 @@ class PIDController(Controller):
         start_pose = np.broadcast_to(context.reference.q[0], (context.n_arms, context.n_joints))
         inertia = context.dynamics(params[0].model).inertia_diagonal(start_pose).copy()
         self.kp, self.ki, self.kd = pid_gains(self.per_joint("bandwidth_rad_s"), inertia)
-        self.integral_bound = self.per_joint("integral_limit_nm") / self.ki  # [rad s]
+        self.integral_bound = integral_bound = self.per_joint("integral_limit_nm") / self.ki  # [rad s]
         self.integral = np.zeros_like(self.kp)
         self.integral_before = np.zeros_like(self.kp)  # the integral before this instant's step
         self.kt, self.h = context.kt, context.timestep_s
         self.current, self.scratch = np.zeros_like(self.kp), np.zeros_like(self.kp)
-
-    def currents(self, m: Measurement, ref: ReferenceSample) -> np.ndarray:
-        """I = τ / Kt (n, joints) [A]."""
-        np.copyto(self.integral_before, self.integral)
-        pid_torque(m.q, m.qd, ref.q, ref.qd, self.kp, self.ki, self.kd, self.integral, self.integral_bound,
-                   self.h, self.current, self.scratch)
-        self.current /= self.kt
-        return self.current
-
-    def commanded(self, current: np.ndarray) -> None:
-        """Anti-windup at a saturated drive (conditional integration): where the drive cut the command,
-        this instant's integration is undone."""
-        np.copyto(self.integral, self.integral_before, where=current != self.current)
+        self.form = CompiledForm(
+            pid_currents, (self.kp, self.ki, self.kd, self.integral, self.integral_before, -integral_bound,
+                           integral_bound, self.h, self.kt, self.current, self.scratch),
+            pid_commanded, (self.current, self.integral, self.integral_before))

@@ -21,12 +21,19 @@ import numpy as np
 from afc_mujoco.controllers.afc import c_param
 from afc_mujoco.controllers.base import (
     CONTROLLERS,
+    CompiledForm,
     ControllerContext,
-    Measurement,
-    ReferenceSample,
     model_param,
 )
-from afc_mujoco.controllers.outer_loop import OuterLoopController, kd_param, kp_param
+from afc_mujoco.controllers.dynamics import Dynamics, inertia_diagonal
+from afc_mujoco.controllers.outer_loop import (
+    OuterLoopController,
+    applied_torque,
+    kd_param,
+    kp_param,
+    reference_acceleration,
+)
+from afc_mujoco.kernel.law import law
 from afc_mujoco.parameters import Parameters
 
 
@@ -41,13 +48,14 @@ class TDCGains(Parameters):
     model: str = model_param()
 
 
+@law
 def tdc_torque(qdd_ref: np.ndarray, qdd: np.ndarray, diag_h: np.ndarray, c: np.ndarray, torque: np.ndarray,
                inertia: np.ndarray, estimate: np.ndarray, scratch: np.ndarray) -> np.ndarray:
     """τ_k into torque (n, joints) [N m], which holds τ_{k−1} on entry; M̄ into inertia, τ_{k−1} − M̄ θ̈ into estimate."""
-    np.multiply(diag_h, c, out=inertia)
-    np.multiply(inertia, qdd, out=scratch)
-    np.subtract(torque, scratch, out=estimate)
-    np.multiply(inertia, qdd_ref, out=torque)
+    np.multiply(diag_h, c, inertia)
+    np.multiply(inertia, qdd, scratch)
+    np.subtract(torque, scratch, estimate)
+    np.multiply(inertia, qdd_ref, torque)
     torque += estimate
     return torque
 
@@ -68,15 +76,21 @@ class TDCController(OuterLoopController):
         self.c = self.per_joint("c")
         self.torque = np.zeros_like(self.kp)  # τ_{k−1}: nothing commanded before the first step
 
-    def currents(self, m: Measurement, ref: ReferenceSample) -> np.ndarray:
-        """I = τ_k / Kt (n, joints) [A]; M̄ and τ_{k−1} − M̄ θ̈_{k−1} in self.signals."""
-        self.reference(m, ref)
-        tdc_torque(self.qdd_ref, m.qdd, self.dynamics.inertia_diagonal(m.q), self.c, self.torque,
-                   self.signals["inertia_estimate_kgm2"], self.signals["disturbance_estimate_nm"], self.scratch)
-        np.divide(self.torque, self.kt, out=self.current)
-        return self.current
+        self.form = CompiledForm(
+            tdc_currents, (*self.outer_loop, self.dynamics.handle, self.c, self.kt, self.torque,
+                           self.signals["inertia_estimate_kgm2"], self.signals["disturbance_estimate_nm"], self.current),
+            applied_torque, (self.current, self.kt, self.torque))
 
-    def commanded(self, current: np.ndarray) -> None:
-        """τ_{k−1} of the next instant is what the saturated drive applied, not what was asked (where the drive
-        cut the command: elsewhere τ_k stays as computed, since (τ/Kt)·Kt may differ from τ by a rounding)."""
-        np.multiply(current, self.kt, out=self.torque, where=current != self.current)
+
+@law
+def tdc_currents(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, measured_torque: np.ndarray, q_ref: np.ndarray,
+                 qd_ref: np.ndarray, qdd_ref: np.ndarray, kp: np.ndarray, kd: np.ndarray, feedforward: np.ndarray,
+                 use_feedforward: bool, qdd_ref_out: np.ndarray, scratch: np.ndarray, dynamics: Dynamics,
+                 c: np.ndarray, kt: np.ndarray, torque: np.ndarray, inertia: np.ndarray, estimate: np.ndarray,
+                 current: np.ndarray) -> np.ndarray:
+    """I = τ_k / Kt (n, joints) [A]; M̄ into inertia and τ_{k−1} − M̄ θ̈_{k−1} into estimate. The torque sensor
+    is not used."""
+    reference_acceleration(q, qd, q_ref, qd_ref, qdd_ref, kp, kd, feedforward, use_feedforward, qdd_ref_out, scratch)
+    tdc_torque(qdd_ref_out, qdd, inertia_diagonal(dynamics, q), c, torque, inertia, estimate, scratch)
+    np.divide(torque, kt, current)
+    return current

@@ -14,6 +14,7 @@ Controllers never see any of it: they see only the arm's sensors (see `controlle
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import ClassVar, Self
 
 import mujoco
@@ -80,6 +81,11 @@ class Applier:
 
     def before_step(self, k: int, t: float) -> None:
         """Before step k, at time t [s] (only called when per_step)."""
+
+    def compiled(self) -> tuple[Callable[..., None], tuple[object, ...]] | None:
+        """before_step as a law and its arguments, law(k, t, *arguments), for the compiled loop (default None:
+        a batch with this applier takes the numpy path). Only asked of per-step appliers."""
+        return None
 
     def freeze(self, arms: np.ndarray) -> None:
         """Stop acting on the arms (n,) bool: they diverged and are held at rest."""

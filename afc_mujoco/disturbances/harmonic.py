@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import mujoco
@@ -14,6 +15,7 @@ from afc_mujoco.arms.model import BatchModel
 from afc_mujoco.arms.path import CirclePath, Path
 from afc_mujoco.disturbances.base import DISTURBANCES, Applier, Disturbance, in_space
 from afc_mujoco.errors import PartError
+from afc_mujoco.kernel.law import law
 from afc_mujoco.parameters import param
 
 MAX_DISTURBANCE_FORCE_N = 1e4
@@ -78,23 +80,37 @@ class _HarmonicApplier(Applier):
             if isinstance(d, HarmonicForce):
                 self.amplitude[arm] = d.amplitude_n * d.unit_direction
                 self.frequency[arm] = d.frequency_rad_s
-        self.phase = np.empty(n)
+        self.frequency = self.frequency[:, None]  # (n, 1)
+        self.phase = np.empty((n, 1))
         body = batch.payload_body
         first, stride = int(body[0]), int(body[1] - body[0]) if n > 1 else 1
         evenly = stride > 0 and np.array_equal(body, first + stride * np.arange(n))
         self.target = data.xfrc_applied[first::stride][:n, :3] if evenly else None  # (n, 3) view
 
     def before_step(self, k: int, t: float) -> None:
-        np.multiply(self.frequency, t, out=self.phase)
-        np.sin(self.phase, out=self.phase)
         if self.target is not None:
-            np.multiply(self.amplitude, self.phase[:, None], out=self.target)
+            harmonic_force(k, t, self.frequency, self.amplitude, self.phase, self.target)
         else:
-            self.data.xfrc_applied[self.batch.payload_body, :3] = self.amplitude * self.phase[:, None]
+            np.multiply(self.frequency, t, self.phase)
+            self.data.xfrc_applied[self.batch.payload_body, :3] = self.amplitude * np.sin(self.phase)
+
+    def compiled(self) -> tuple[Callable[..., None], tuple[object, ...]] | None:
+        if self.target is None:
+            return None
+        return harmonic_force, (self.frequency, self.amplitude, self.phase, self.target)
 
     def freeze(self, arms: np.ndarray) -> None:
         self.amplitude[arms] = 0.0
         self.data.xfrc_applied[self.batch.payload_body[arms]] = 0.0
+
+
+@law
+def harmonic_force(k: int, t: float, frequency: np.ndarray, amplitude: np.ndarray, phase: np.ndarray,
+                   target: np.ndarray) -> None:
+    """A sin(ω t) (n, 3) [N] into target; frequency ω and phase (n, 1), amplitude A times direction (n, 3)."""
+    np.multiply(frequency, t, phase)
+    np.sin(phase, phase)
+    np.multiply(amplitude, phase, target)
 
 
 HarmonicForce.applier = _HarmonicApplier

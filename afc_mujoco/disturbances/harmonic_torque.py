@@ -9,6 +9,7 @@ at ω = 5 rad/s.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import mujoco
@@ -19,6 +20,7 @@ from afc_mujoco.arms.model import BatchModel
 from afc_mujoco.arms.path import Path
 from afc_mujoco.disturbances.base import DISTURBANCES, Applier, Disturbance, per_joint
 from afc_mujoco.disturbances.torque import MAX_DISTURBANCE_TORQUE_NM
+from afc_mujoco.kernel.law import law
 from afc_mujoco.parameters import param
 
 
@@ -70,23 +72,38 @@ class _HarmonicTorqueApplier(Applier):
                 self.amplitude[arm] = d.amplitude_nm
                 self.frequency[arm] = d.frequency_rad_s
         self.target = batch.reshape(data.qfrc_applied)  # (n, joints) view
-        self.base: np.ndarray | None = None  # [N m], read at the first step
+        self.base = np.zeros((n, batch.n_joints))  # [N m], read at the first step
+        self.based = np.zeros(1, dtype=bool)  # whether base has been read
         self.phase = np.empty((n, 1))
         self.added = np.empty((n, batch.n_joints))
 
     def before_step(self, k: int, t: float) -> None:
-        if self.base is None:
-            self.base = self.target.copy()
-        np.multiply(self.frequency, t, out=self.phase)
-        np.sin(self.phase, out=self.phase)
-        np.multiply(self.amplitude, self.phase, out=self.added)
-        np.add(self.base, self.added, out=self.target)
+        harmonic_torque(k, t, *self.arguments)
+
+    @property
+    def arguments(self) -> tuple[np.ndarray, ...]:
+        return self.frequency, self.amplitude, self.base, self.based, self.phase, self.added, self.target
+
+    def compiled(self) -> tuple[Callable[..., None], tuple[object, ...]]:
+        return harmonic_torque, self.arguments
 
     def freeze(self, arms: np.ndarray) -> None:
         self.amplitude[arms] = 0.0
-        if self.base is not None:
-            self.base[arms] = 0.0
+        self.base[arms] = 0.0  # (before the first step, base is read after this, from the zeroed target)
         self.target[arms] = 0.0
+
+
+@law
+def harmonic_torque(k: int, t: float, frequency: np.ndarray, amplitude: np.ndarray, base: np.ndarray,
+                    based: np.ndarray, phase: np.ndarray, added: np.ndarray, target: np.ndarray) -> None:
+    """base + A sin(ω t) (n, joints) [N m] into target; base is target as the first call finds it."""
+    if not based[0]:
+        base[:, :] = target
+        based[0] = True
+    np.multiply(frequency, t, phase)
+    np.sin(phase, phase)
+    np.multiply(amplitude, phase, added)
+    np.add(base, added, target)
 
 
 HarmonicTorque.applier = _HarmonicTorqueApplier

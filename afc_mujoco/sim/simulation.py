@@ -13,6 +13,7 @@ blocks, progress); the error sums live in the kernel, in `tracking.ErrorBlocks`.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 from collections.abc import Callable
@@ -27,8 +28,12 @@ from afc_mujoco.arms.model import ArmVariant, BatchModel, build_batch
 from afc_mujoco.arms.path import JointReference
 from afc_mujoco.arms.reference import arm_kinematics, closed_form_for
 from afc_mujoco.controllers import Controller, ControllerContext, Measurement, ReferenceSample
+from afc_mujoco.controllers.base import LawController
 from afc_mujoco.controllers.dynamics import DynamicsModel
 from afc_mujoco.disturbances import DisturbanceSet
+from afc_mujoco.kernel.law import HAVE_NUMBA, EngineError
+from afc_mujoco.kernel.law import engine as choose_engine
+from afc_mujoco.kernel.loop import CHECK_CURRENT, CONTINUE, LoopParts, cheap_optimisation, compiled_loop
 from afc_mujoco.sensors.chain import SensorChain
 from afc_mujoco.sim.metrics import (
     MAX_CURRENT_A,
@@ -62,21 +67,23 @@ class ScenarioResult:
 
 def simulate(
     scenarios: list[Scenario], *, keep_traces: bool = False, progress: ProgressCallback | None = None,
-    on_block: BlockCallback | None = None, block_steps: int = BLOCK_STEPS,
+    on_block: BlockCallback | None = None, block_steps: int = BLOCK_STEPS, engine: str | None = None,
 ) -> list[ScenarioResult]:
     """Run scenarios, batching those with equal arm, simulation settings and path; results in input order.
 
     progress, if given, is called with the number of arm-steps done since its last call.
     on_block, if given, is called while each batch runs with its traces, a TraceBlock of about
     block_steps steps at a time, so that a consumer (a recording) can work on them before the
-    run ends; it does not need keep_traces. Neither changes the results.
+    run ends; it does not need keep_traces. Neither changes the results. engine: "auto", "compiled" or
+    "numpy" (see `afc_mujoco.kernel.law.engine`; default: AFC_MUJOCO_ENGINE, else auto); the engines give
+    the same numbers (tests/test_kernel.py).
     """
     results: list[ScenarioResult | None] = [None] * len(scenarios)
     key = lambda i: (scenarios[i].arm, scenarios[i].simulation, scenarios[i].path)  # noqa: E731
     order = sorted(range(len(scenarios)), key=lambda i: repr(key(i)))
     for _, members in groupby(order, key=key):
         indices = list(members)
-        batch = BatchRun([scenarios[i] for i in indices], keep_traces=keep_traces)
+        batch = BatchRun([scenarios[i] for i in indices], keep_traces=keep_traces, engine=engine)
         hand_over = None if on_block is None else _renumbered(on_block, indices)
         for i, result in zip(indices, batch.run(progress, on_block=hand_over, block_steps=block_steps),
                              strict=True):
@@ -94,7 +101,7 @@ def _renumbered(on_block: BlockCallback, indices: list[int]) -> BlockCallback:
 class BatchRun:
     """Scenarios sharing arm, simulation settings and path, stepped together in one MuJoCo model."""
 
-    def __init__(self, scenarios: list[Scenario], *, keep_traces: bool = False) -> None:
+    def __init__(self, scenarios: list[Scenario], *, keep_traces: bool = False, engine: str | None = None) -> None:
         settings, path, arm = scenarios[0].simulation, scenarios[0].path, scenarios[0].arm
         if any(s.simulation != settings or s.path != path or s.arm != arm for s in scenarios):
             raise ValueError("a batch needs one arm, one simulation setting and one path")
@@ -102,6 +109,8 @@ class BatchRun:
         self.order = sorted(range(len(scenarios)), key=lambda i: scenarios[i].controller_group)
         self.scenarios = [scenarios[i] for i in self.order]
         self.keep_traces = keep_traces
+        self.engine = choose_engine(engine)  # asked for: auto, compiled or numpy
+        self.engine_used = ""  # which one ran, once run: compiled or numpy
         self.settings = settings
         self.batch: BatchModel = build_batch(
             [_variant(s) for s in self.scenarios],
@@ -165,19 +174,20 @@ class BatchRun:
         n, n_steps = self.batch.n_arms, self.settings.n_steps
         recorder = TraceRecorder(n, self.batch.n_joints, n_steps, self.controllers) if self.keep_traces or on_block else None
         kernel = _Kernel(self, recorder)
+        self.engine_used = kernel.engine
         observers: list[StepObserver] = []
-        if recorder is not None:
-            observers.append(_Recording(recorder, kernel, self.controllers))
         if on_block is not None and recorder is not None:
             observers.append(_BlockStream(self, recorder, kernel, on_block, block_steps))
         if progress is not None:
             observers.append(_Progress(progress, n, n_steps))
-        step = kernel.step
-        for k in range(n_steps):
-            if not step(k):
+        k = 0
+        while k < n_steps:
+            last = min([n_steps - 1, *(observer.next_call(k) for observer in observers)])
+            if not kernel.run(k, last + 1):
                 break  # every arm is stopped: the rest would only step arms at rest
             for observer in observers:
-                observer.after_step(k)
+                observer.after_step(last)
+            k = last + 1
         for observer in observers:
             observer.finish()
         return self._results(kernel.errors.accumulator(), kernel.diverged_step, kernel.peak_current(),
@@ -270,6 +280,7 @@ class _Kernel:
         self.q, self.qd, self.ctrl, self.torque_measured = q, qd, ctrl, torque_measured
         self.frozen = frozen = np.zeros(n, dtype=bool)
         self.diverged_step = diverged_step = np.full(n, -1)
+        self.errors: ErrorBlocks | _Sums
         self.errors = errors = ErrorBlocks(n)
         self.error = np.zeros(n)  # the last step's track error (n,) [m]
         self.current_high, self.current_low = current_high, current_low = np.zeros((n, nj)), np.zeros((n, nj))
@@ -352,15 +363,136 @@ class _Kernel:
             self.error = error
             return True
 
-        self.step = step
+        recording = None if recorder is None else _Recording(recorder, self, run.controllers)
+        if recorder is not None:
+            recorder.state(0, q, qd, np.zeros(n))
+
+        def run_numpy(k0: int, k1: int) -> bool:
+            for k in range(k0, k1):
+                if not step(k):
+                    return False
+                if recording is not None:
+                    recording.after_step(k)
+            return True
+
+        self.run: Callable[[int, int], bool] = run_numpy
+        self.engine = "numpy"
+        if run.engine == "numpy":
+            return
+        parts = _loop_parts(run, disturbances, tracking, recorder) if chain is None else \
+            "its sensors are not ideal (the sensor chain runs on the numpy path)"
+        if isinstance(parts, str):
+            if run.engine == "compiled":
+                raise EngineError(f"this batch cannot run compiled: {parts}")
+            return
+        loop_parts, controller_arguments, commanded_arguments, signal_arrays, applier_arguments = parts
+        loop = compiled_loop(loop_parts)
+        sums = ErrorAccumulator(n)
+        count = np.zeros(1, dtype=np.int64)
+        error_buffer = np.zeros(n)
+        self.error = error_buffer
+        groups = np.array([[arms.start, arms.stop] for arms, _ in run.controllers], dtype=np.int64)
+        trace_rows = () if recorder is None else (
+            recorder.current, recorder.torque, recorder.q, recorder.qd, recorder.error)
+        estimate_rows = np.zeros((0, n, nj)) if recorder is None else recorder.estimate
+        inertia_rows = np.zeros((0, n, nj)) if recorder is None else recorder.inertia
+        state = (model._address, data._address, q, qd, ctrl, command, qdd_measured, torque_measured, last_qd, last_q,
+                 ref.q, ref.qd, ref.qdd, ref_end_point, substeps, period, h, limits, limited, lagged, lag_step, beta,
+                 no_lag, current_high, current_low, in_order, sensor_torque, data.sensordata,
+                 np.asarray(sensor_adr, dtype=np.int64), frozen, error_buffer, sums.total, sums.total_sq,
+                 sums.maximum, count, MAX_CURRENT_A, MAX_JOINT_SPEED_RAD_S, MAX_TRACK_ERROR_M)
+        track_arguments = tracking.compiled()[1]
+        arguments = (*controller_arguments, *commanded_arguments, *signal_arrays, *applier_arguments)
+        compiling = True
+
+        def run_compiled(k0: int, k1: int) -> bool:
+            """Steps k0 … k1 − 1 in the compiled loop; Python only where an arm breaks a divergence rule."""
+            nonlocal compiling
+            phase, k = 0, k0
+            while True:
+                with cheap_optimisation() if compiling else contextlib.nullcontext():  # the first call compiles
+                    k, where = loop(k, k1, phase, any_frozen, state, groups, trace_rows, estimate_rows, inertia_rows,
+                                    track_arguments, *arguments)
+                compiling = False
+                if where == CONTINUE:
+                    return True
+                if where == CHECK_CURRENT:
+                    bad = diverged_current(command) & ~frozen
+                    if bad.any():
+                        freeze(bad, k)
+                    phase = 1
+                else:
+                    bad = diverged_state(qd, q, error_buffer) & ~frozen
+                    if bad.any():
+                        freeze(bad, k + 1)
+                        error_buffer[frozen] = 0.0
+                        if stop_when_all_frozen and frozen.all():
+                            return False
+                    phase = 2
+
+        def accumulator() -> ErrorAccumulator:
+            sums.count = int(count[0])
+            return sums
+
+        self.run = run_compiled
+        self.errors = _Sums(accumulator)
+        self.engine = "compiled"
 
     def peak_current(self) -> np.ndarray:
         """Largest |motor current| of each arm over the steps run (n,) [A]."""
         return np.maximum(self.current_high, -self.current_low).max(axis=1)
 
 
+@dataclass(frozen=True)
+class _Sums:
+    """The compiled loop's error sums, read as `ErrorBlocks.accumulator` reads its own."""
+
+    accumulator: Callable[[], ErrorAccumulator]
+
+
+LoopArguments = tuple[LoopParts, list[tuple[object, ...]], list[tuple[object, ...]], list[tuple[np.ndarray, ...]],
+                      list[tuple[object, ...]]]
+
+
+def _loop_parts(run: BatchRun, disturbances: DisturbanceSet, tracking: TrackError | SiteTrackError,
+                recorder: TraceRecorder | None) -> LoopArguments | str:
+    """The batch's parts as the compiled loop takes them, or why it cannot (a part without a compiled form)."""
+    if not HAVE_NUMBA:
+        return "numba is not installed (pip install 'afc-mujoco[fast]')"
+    currents, commanded, signals = [], [], []
+    controller_arguments, commanded_arguments, signal_arrays = [], [], []
+    for _, controller in run.controllers:
+        form = controller.compiled()
+        overridden = type(controller).currents is not LawController.currents or \
+            type(controller).commanded is not LawController.commanded
+        if form is None or overridden:
+            return f"controller '{controller.name}' has no compiled form (it runs on the numpy path)"
+        currents.append(form.currents)
+        commanded.append(form.commanded)
+        controller_arguments.append(form.arguments)
+        commanded_arguments.append(form.commanded_arguments)
+        exposed = ("disturbance_estimate_nm" in controller.signals, "inertia_estimate_kgm2" in controller.signals)
+        signals.append(exposed)
+        signal_arrays.append(tuple(controller.signals[name] for name, on in
+                                   zip(("disturbance_estimate_nm", "inertia_estimate_kgm2"), exposed) if on))
+    appliers, applier_arguments = [], []
+    for applier in disturbances.per_step:
+        compiled = applier.compiled()
+        if compiled is None:
+            return f"disturbance applier {type(applier).__name__} has no compiled form"
+        appliers.append(compiled[0])
+        applier_arguments.append(compiled[1])
+    parts = LoopParts(currents=tuple(currents), commanded=tuple(commanded), appliers=tuple(appliers),
+                      tracking=tracking.compiled()[0], traced=recorder is not None, signals=tuple(signals))
+    return parts, controller_arguments, commanded_arguments, signal_arrays, applier_arguments
+
+
 class StepObserver(Protocol):
-    """Something the loop calls after every step k (the state is t_{k+1}) and once at the end."""
+    """Something the loop calls after step k (the state is t_{k+1}) where it asks to, and once at the end."""
+
+    def next_call(self, k: int) -> int:
+        """The first step k' >= k after which after_step must be called (the loop runs up to it untouched)."""
+        ...
 
     def after_step(self, k: int) -> None: ...
 
@@ -368,11 +500,10 @@ class StepObserver(Protocol):
 
 
 class _Recording:
-    """Writes each step's inputs, state and controller signals into the TraceRecorder."""
+    """Writes each step's inputs, state and controller signals into the TraceRecorder (the numpy path)."""
 
     def __init__(self, recorder: TraceRecorder, kernel: _Kernel, controllers: list[tuple[slice, Controller]]) -> None:
         self.recorder, self.kernel, self.controllers = recorder, kernel, controllers
-        recorder.state(0, kernel.q, kernel.qd, np.zeros(len(kernel.frozen)))
 
     def after_step(self, k: int) -> None:
         kernel, recorder = self.kernel, self.recorder
@@ -381,9 +512,6 @@ class _Recording:
         if kernel.chain is not None:
             recorder.measurement(k, kernel.chain)
         recorder.step(k, kernel.ctrl, kernel.torque_measured, kernel.q, kernel.qd, kernel.error)
-
-    def finish(self) -> None:
-        pass
 
 
 class _BlockStream:
@@ -397,6 +525,9 @@ class _BlockStream:
         self.run, self.recorder, self.kernel = run, recorder, kernel
         self.on_block, self.block_steps = on_block, block_steps
         self.handed, self.next_block = 0, block_steps
+
+    def next_call(self, k: int) -> int:
+        return self.next_block
 
     def after_step(self, k: int) -> None:
         if k == self.next_block:
@@ -414,6 +545,9 @@ class _Progress:
     def __init__(self, progress: ProgressCallback, n_arms: int, n_steps: int) -> None:
         self.progress, self.n_arms, self.n_steps = progress, n_arms, n_steps
         self.reported = 0
+
+    def next_call(self, k: int) -> int:
+        return k + 999 - k % 1000
 
     def after_step(self, k: int) -> None:
         if (k + 1) % 1000 == 0:

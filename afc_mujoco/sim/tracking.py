@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import mujoco
 import numpy as np
 
 from afc_mujoco.arms.kinematics import TwoLinkKinematics
+from afc_mujoco.kernel.law import law
+from afc_mujoco.kernel.mujoco_c import mj_kinematics
 from afc_mujoco.sim.metrics import ErrorAccumulator
 
 
@@ -25,18 +29,33 @@ class TrackError:
 
     def __call__(self, q: np.ndarray, desired: np.ndarray, out: np.ndarray) -> np.ndarray:
         """Errors (n,) into out, for joint angles q (n, 2) and the desired end point (2, 1) [m]."""
-        angles, trig, offset = self.angles, self.trig, self.offset
-        np.copyto(angles[0], q[:, 0])
-        np.add(q[:, 0], q[:, 1], out=angles[1])
-        np.cos(angles, out=trig[0])
-        np.sin(angles, out=trig[1])
-        np.multiply(trig, self.lengths, out=trig)
-        np.add(self.base, trig[:, 0], out=offset)  # base + l1 (cos θ1, sin θ1)
-        np.add(offset, trig[:, 1], out=offset)  # + l2 (cos θ12, sin θ12): the end point
-        np.subtract(offset, desired, out=offset)
-        np.multiply(offset, offset, out=offset)
-        np.add(offset[0], offset[1], out=out)
-        return np.sqrt(out, out=out)
+        return two_link_track_error(q, desired, out, *self.arguments)
+
+    @property
+    def arguments(self) -> tuple[np.ndarray, ...]:
+        """The arguments of `two_link_track_error` after q, desired and out."""
+        return self.angles, self.trig, self.offset, self.lengths, self.base
+
+    def compiled(self) -> tuple[Callable[..., np.ndarray], tuple[object, ...]]:
+        """The law and its arguments after q, desired and out, for the compiled loop."""
+        return two_link_track_error, self.arguments
+
+
+@law
+def two_link_track_error(q: np.ndarray, desired: np.ndarray, out: np.ndarray, angles: np.ndarray, trig: np.ndarray,
+                         offset: np.ndarray, lengths: np.ndarray, base: np.ndarray) -> np.ndarray:
+    """|p_desired − p(q)| (n,) into out for the two-link arm; buffers angles (2, n), trig (2, 2, n), offset (2, n)."""
+    angles[0, :] = q[:, 0]
+    np.add(q[:, 0], q[:, 1], angles[1])
+    np.cos(angles, trig[0])
+    np.sin(angles, trig[1])
+    np.multiply(trig, lengths, trig)
+    np.add(base, trig[:, 0], offset)  # base + l1 (cos θ1, sin θ1)
+    np.add(offset, trig[:, 1], offset)  # + l2 (cos θ12, sin θ12): the end point
+    np.subtract(offset, desired, offset)
+    np.multiply(offset, offset, offset)
+    np.add(offset[0], offset[1], out)
+    return np.sqrt(out, out)
 
 
 class ErrorBlocks:
@@ -96,14 +115,26 @@ class SiteTrackError:
     it: `mj_kinematics` on the batch's MjData after the step (the next `mj_step` recomputes it anyway)."""
 
     def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, tip_sites: np.ndarray) -> None:
-        self.model, self.data, self.tip_sites = model, data, tip_sites
-        self.offset = np.empty((len(tip_sites), 3))  # the end points, then their offsets, squared
+        self.arguments = (model._address, data._address, data.site_xpos, np.asarray(tip_sites, dtype=np.int64),
+                          np.empty((len(tip_sites), 3)))  # the end points, then their offsets, squared
 
     def __call__(self, q: np.ndarray, desired: np.ndarray, out: np.ndarray) -> np.ndarray:
         """Errors (n,) into out at the batch's current state; desired: the end point (3,) [m]."""
-        mujoco.mj_kinematics(self.model, self.data)
-        self.data.site_xpos.take(self.tip_sites, axis=0, out=self.offset)
-        np.subtract(self.offset, desired, out=self.offset)
-        np.multiply(self.offset, self.offset, out=self.offset)
-        np.add.reduce(self.offset, axis=1, out=out)
-        return np.sqrt(out, out=out)
+        return site_track_error(q, desired, out, *self.arguments)
+
+    def compiled(self) -> tuple[Callable[..., np.ndarray], tuple[object, ...]]:
+        """The law and its arguments after q, desired and out, for the compiled loop."""
+        return site_track_error, self.arguments
+
+
+@law
+def site_track_error(q: np.ndarray, desired: np.ndarray, out: np.ndarray, model: int, data: int,
+                     site_xpos: np.ndarray, tip_sites: np.ndarray, offset: np.ndarray) -> np.ndarray:
+    """|p_desired − p| (n,) into out, p the tip sites as `mj_kinematics` places them at the batch's state."""
+    mj_kinematics(model, data)
+    offset[:, :] = site_xpos[tip_sites]
+    np.subtract(offset, desired, offset)
+    np.multiply(offset, offset, offset)
+    np.add(offset[:, 0], offset[:, 1], out)  # in the order np.add.reduce sums three numbers
+    out += offset[:, 2]
+    return np.sqrt(out, out)

@@ -1,0 +1,55 @@
+"""`law`: a numpy function that the compiled loop can inline, and which path a run takes.
+
+A law is written once, in numpy calls that numba also compiles (outputs passed positionally,
+`np.subtract(a, b, out)`, in-place operators, slices). From Python it is the plain function, so the
+numpy path runs exactly the numpy code; inside numba-compiled code it is compiled with its caller
+(`numba.extending.register_jitable`). Without numba (the `fast` extra) `law` changes nothing.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from typing import TypeVar
+
+from afc_mujoco.errors import AfcMujocoError
+
+F = TypeVar("F", bound=Callable[..., object])
+
+ENGINES = ("auto", "compiled", "numpy")
+ENGINE_VARIABLE = "AFC_MUJOCO_ENGINE"
+
+try:
+    from numba.extending import register_jitable as _register_jitable
+
+    HAVE_NUMBA = True
+except ImportError:  # the `fast` extra is not installed: only the numpy path
+    HAVE_NUMBA = False
+
+
+LAW_MODULES: set[str] = set()  # the modules that define laws: what compiled loops depend on
+
+
+def law(fn: F) -> F:
+    """Mark fn as a law: unchanged from Python, compiled into the loop that calls it."""
+    LAW_MODULES.add(fn.__module__)
+    if HAVE_NUMBA:
+        _register_jitable(fn)  # returns the plain function; compiled code sees its overload
+    return fn
+
+
+class EngineError(AfcMujocoError, ValueError):
+    """The engine asked for cannot run: an unknown name, compiled without numba, or a batch with a part that
+    has no compiled form asked to run compiled."""
+
+
+def engine(asked: str | None = None) -> str:
+    """The engine a run asks for: asked, else AFC_MUJOCO_ENGINE, else "auto" (compiled where numba is installed
+    and every part of a batch has a compiled form, numpy otherwise); "compiled" or "numpy" insist."""
+    name = (asked if asked is not None else os.environ.get(ENGINE_VARIABLE, "auto")).strip().lower() or "auto"
+    if name not in ENGINES:
+        where = "engine" if asked is not None else ENGINE_VARIABLE
+        raise EngineError(f"{where}={name!r} is not one of {', '.join(ENGINES)}")
+    if name == "compiled" and not HAVE_NUMBA:
+        raise EngineError("the compiled engine needs numba: pip install 'afc-mujoco[fast]'")
+    return name

@@ -1,0 +1,70 @@
+"""MuJoCo's C functions as laws call them: with the addresses of an MjModel and an MjData.
+
+From Python each is a ctypes call into the `libmujoco.so` that ships in the mujoco wheel (the
+library the Python bindings use, so the same code and numbers); inside compiled code it is a
+direct call of the C symbol, which numba links by name, so compiled loops can be cached.
+Pointers are plain integers: `MjModel._address`, `MjData._address`, `array.ctypes.data`.
+"""
+
+from __future__ import annotations
+
+import ctypes
+from pathlib import Path
+
+import mujoco
+
+from afc_mujoco.kernel.law import HAVE_NUMBA
+
+
+def _library_path() -> str:
+    folder = Path(mujoco.__file__).parent
+    libraries = sorted([*folder.glob("libmujoco.so*"), *folder.glob("libmujoco*.dylib"), *folder.glob("mujoco*.dll")])
+    if not libraries:
+        raise ImportError(f"no MuJoCo library (libmujoco.so) beside {mujoco.__file__}")
+    return str(libraries[0])
+
+
+_PATH = _library_path()
+_LIBRARY = ctypes.CDLL(_PATH)
+if HAVE_NUMBA:
+    import llvmlite.binding
+    from numba.core import types
+    from numba.core.imputils import lower_constant
+    from numba.extending import typeof_impl
+
+    llvmlite.binding.load_library_permanently(_PATH)
+
+
+class CFunction:
+    """One void MuJoCo function of pointer arguments (and ints where `ints` names their positions)."""
+
+    def __init__(self, symbol: str, n_pointers: int, ints: tuple[int, ...] = ()) -> None:
+        self.symbol = symbol
+        n = n_pointers + len(ints)
+        argtypes = [ctypes.c_int if i in ints else ctypes.c_void_p for i in range(n)]
+        self._call = ctypes.CFUNCTYPE(None, *argtypes)((symbol, _LIBRARY))
+        if HAVE_NUMBA:
+            self.numba_type = types.ExternalFunction(
+                symbol, types.void(*(types.intc if i in ints else types.voidptr for i in range(n))))
+
+    def __call__(self, *args: int) -> None:
+        self._call(*args)
+
+
+if HAVE_NUMBA:
+    @typeof_impl.register(CFunction)
+    def _typeof_c_function(value: CFunction, context: object) -> object:
+        return value.numba_type
+
+    @lower_constant(types.ExternalFunction)
+    def _lower_c_function(context, builder, ty, value):  # type: ignore[no-untyped-def]
+        return context.get_dummy_value()
+
+
+mj_step = CFunction("mj_step", 2)
+mj_kinematics = CFunction("mj_kinematics", 2)
+mj_comPos = CFunction("mj_comPos", 2)
+mj_crb = CFunction("mj_crb", 2)
+mj_comVel = CFunction("mj_comVel", 2)
+mj_rne = CFunction("mj_rne", 3, ints=(2,))  # (m, d, flg_acc, result)
+mj_setConst = CFunction("mj_setConst", 2)

@@ -1,0 +1,197 @@
+"""The compiled loop against the numpy path: one set of numbers for every built-in part.
+
+The compiled loop (afc_mujoco.kernel) runs the same laws as the numpy path, compiled by numba. Where
+the operations are the same the results are the same bits; sin, cos and sqrt come from different
+libraries (numpy's and the C library's through LLVM), so those are held to 1e-12 relative instead.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from afc_mujoco.arms.arm import load_arm
+from afc_mujoco.controllers import CONTROLLERS, AFCGains, PDGains
+from afc_mujoco.controllers.base import Controller, Measurement, ReferenceSample
+from afc_mujoco.disturbances import DISTURBANCES
+from afc_mujoco.disturbances.payload import PayloadChange
+from afc_mujoco.kernel.law import EngineError
+from afc_mujoco.sensors.settings import PRESETS, ActuatorSettings, SensorSettings
+from afc_mujoco.sim.scenario import Scenario, SimulationSettings
+from afc_mujoco.sim.simulation import BatchRun, ScenarioResult
+
+pytest.importorskip("numba")
+
+SHORT = SimulationSettings(duration_s=0.4)
+RTOL = 1e-12
+
+
+def every_disturbance() -> list[tuple]:
+    """No disturbance, then each registered kind on its defaults (the payload change inside the run)."""
+    kinds: list[tuple] = [()]
+    for kind in DISTURBANCES:
+        kinds.append((PayloadChange(time_s=0.1),) if kind is PayloadChange else (kind(),))
+    return kinds
+
+
+def field(arm: str = "two_link", actuator: ActuatorSettings | None = None,
+          settings: SimulationSettings = SHORT) -> list[Scenario]:
+    """Every registered controller (defaults) under every disturbance, one batch."""
+    extra = {} if actuator is None else {"actuator": actuator}
+    gains = {"three_link": {"c": 0.25}}.get(arm, {})
+    scenarios = []
+    for cls in CONTROLLERS:
+        params = cls.parameters(**{k: v for k, v in gains.items() if hasattr(cls.parameters(), k)})
+        for disturbances in every_disturbance():
+            scenarios.append(Scenario(arm=load_arm(arm), controller=params, disturbances=disturbances,
+                                      simulation=settings, **extra))
+    return scenarios
+
+
+def run(scenarios: list[Scenario], engine: str, keep_traces: bool = True) -> tuple[list[ScenarioResult], str]:
+    batch = BatchRun(scenarios, keep_traces=keep_traces, engine=engine)
+    results = batch.run()
+    return results, batch.engine_used
+
+
+def assert_same(compiled: list[ScenarioResult], numpy_path: list[ScenarioResult], *, exact: bool) -> None:
+    """Same verdicts; metrics, peak currents and every trace equal (exact) or within RTOL."""
+    def check(a: object, b: object, err_msg: str = "") -> None:
+        if exact:
+            np.testing.assert_array_equal(a, b, err_msg=err_msg)
+        else:  # relative to the series' scale, so that values crossing zero are held to it too
+            scale = float(np.nanmax(np.abs(np.asarray(b, dtype=float)), initial=0.0))
+            np.testing.assert_allclose(a, b, rtol=RTOL, atol=RTOL * scale, err_msg=err_msg)
+
+    for position, (a, b) in enumerate(zip(compiled, numpy_path, strict=True)):
+        name = f"{position}: {a.scenario.controller_name} / {a.scenario.disturbance_name}"
+        assert (a.stable, a.diverged_at_s) == (b.stable, b.diverged_at_s), name
+        if b.metrics is not None:
+            check(dataclasses.astuple(a.metrics), dataclasses.astuple(b.metrics), err_msg=name)
+            check(a.peak_current_a, b.peak_current_a, err_msg=name)
+        for trace in dataclasses.fields(b.traces):
+            x, y = getattr(a.traces, trace.name), getattr(b.traces, trace.name)
+            assert (x is None) == (y is None), f"{name} {trace.name}"
+            if y is not None:
+                check(x, y, err_msg=f"{name} {trace.name}")
+
+
+@pytest.fixture(scope="module")
+def two_link_field() -> tuple[list[ScenarioResult], list[ScenarioResult]]:
+    scenarios = field()
+    compiled, used = run(scenarios, "compiled")
+    assert used == "compiled"
+    numpy_path, used = run(scenarios, "numpy")
+    assert used == "numpy"
+    return compiled, numpy_path
+
+
+def test_every_controller_under_every_disturbance_gives_the_numpy_numbers(two_link_field):
+    """Every registered controller x every registered disturbance in one batch: the same verdicts, metrics,
+    peak currents and traces (1e-12 relative: the track error's cos/sin, the harmonic's sin)."""
+    compiled, numpy_path = two_link_field
+    assert len(compiled) == len(list(CONTROLLERS)) * (len(list(DISTURBANCES)) + 1) >= 6 * 8
+    stable = sum(r.stable for r in numpy_path)
+    assert 30 < stable < len(numpy_path)  # some leave the path (CTC, PID under a constant torque): frozen alike
+    assert_same(compiled, numpy_path, exact=False)
+
+
+def test_where_no_libm_function_is_involved_the_bits_are_the_same(two_link_field):
+    """The joint angles, velocities, currents and controller signals come from +, −, ×, ÷ and MuJoCo alone
+    (the same C library from both paths): bit for bit, whatever the controller or disturbance, save where the
+    harmonic force's sin enters the dynamics."""
+    compiled, numpy_path = two_link_field
+    for a, b in zip(compiled, numpy_path):
+        if a.scenario.disturbance_name == "harmonic":
+            continue
+        for name in ("q", "qd", "current_a", "torque_measured_nm", "disturbance_estimate_nm", "inertia_estimate"):
+            x, y = getattr(a.traces, name), getattr(b.traces, name)
+            if y is not None:
+                np.testing.assert_array_equal(x, y, err_msg=f"{a.scenario.controller_name} {name}")
+
+
+def test_drive_limits_lag_and_delay_and_control_substeps_are_the_same():
+    """A saturating drive (each controller's `commanded` law), a current lag, a delay, a 2 ms control period."""
+    actuator = ActuatorSettings(current_limit_a=20.0, current_lag_s=0.0005, delay_s=0.002)
+    scenarios = field(actuator=actuator, settings=SimulationSettings(duration_s=0.4, control_substeps=2))
+    compiled, used = run(scenarios, "compiled")
+    assert used == "compiled"
+    assert_same(compiled, run(scenarios, "numpy")[0], exact=False)
+    assert any(r.peak_current_a == pytest.approx(20.0) for r in compiled)  # the limit was reached
+
+
+def test_a_general_arm_with_its_site_track_error_is_the_same():
+    """The three-link arm: MuJoCo's site for the end point (`site_track_error`), the resolved reference."""
+    scenarios = field(arm="three_link")
+    compiled, used = run(scenarios, "compiled")
+    assert used == "compiled"
+    assert_same(compiled, run(scenarios, "numpy")[0], exact=False)
+
+
+def test_an_arm_that_diverges_is_frozen_at_the_same_step_and_its_neighbours_are_untouched():
+    """AFC with c = 1.5 diverges (the one-step loop is unstable above c ≈ 0.95); beside it AFC and PD."""
+    settings = SimulationSettings(duration_s=2.0)
+    scenarios = [Scenario(controller=gains, simulation=settings) for gains in (AFCGains(), AFCGains(c=1.5), PDGains())]
+    for keep_traces in (True, False):
+        compiled, _ = run(scenarios, "compiled", keep_traces=keep_traces)
+        numpy_path, _ = run(scenarios, "numpy", keep_traces=keep_traces)
+        assert [r.stable for r in compiled] == [True, False, True]
+        assert compiled[1].diverged_at_s == numpy_path[1].diverged_at_s
+        for a, b in zip(compiled, numpy_path):
+            assert a.metrics == b.metrics or (a.metrics is not None and np.allclose(
+                dataclasses.astuple(a.metrics), dataclasses.astuple(b.metrics), rtol=RTOL, atol=0))
+        if keep_traces:
+            assert_same(compiled, numpy_path, exact=False)
+
+
+class _PythonPD(Controller):
+    """A user's controller with no compiled form: PD written in plain numpy."""
+
+    name = "python_pd_test"
+    label = "PD (Python)"
+    color = (0, 0, 0)
+    parameters = PDGains
+
+    def currents(self, m: Measurement, ref: ReferenceSample) -> np.ndarray:
+        return (700.0 * (ref.q - m.q) + 2.5 * (ref.qd - m.qd)) / self.context.kt
+
+
+def test_a_controller_without_a_compiled_form_runs_on_the_numpy_path_and_compiled_says_why():
+    scenario = Scenario(controller=PDGains(), simulation=SHORT)
+    batch = BatchRun([scenario])
+    assert batch.run()[0].stable and batch.engine_used == "compiled"
+    user = BatchRun([scenario])
+    user.controllers = [(user.controllers[0][0], _PythonPD(user.controllers[0][1].params,
+                                                           user.controllers[0][1].context))]
+    (result,) = user.run()
+    assert user.engine_used == "numpy"
+    (builtin,) = BatchRun([scenario], engine="numpy").run()
+    np.testing.assert_allclose(result.metrics.mean_error_m, builtin.metrics.mean_error_m, rtol=1e-9)
+    insist = BatchRun([scenario], engine="compiled")
+    insist.controllers = user.controllers
+    with pytest.raises(EngineError, match="controller 'python_pd_test' has no compiled form"):
+        insist.run()
+
+
+def test_sensors_that_are_not_ideal_take_the_numpy_path():
+    sensors, actuator = PRESETS["lab"]
+    scenario = Scenario(controller=AFCGains(), sensors=sensors, actuator=actuator, simulation=SHORT)
+    batch = BatchRun([scenario])
+    assert batch.run()[0].stable and batch.engine_used == "numpy"
+    with pytest.raises(EngineError, match="sensors are not ideal"):
+        BatchRun([scenario], engine="compiled").run()
+    assert SensorSettings().ideal
+
+
+def test_a_bad_engine_name_is_one_line_and_exit_2(tmp_path):
+    for args, env in ((["--engine", "turbo", "bench"], {}), (["bench"], {"AFC_MUJOCO_ENGINE": "turbo"})):
+        done = subprocess.run([sys.executable, "-m", "afc_mujoco", *args, "--out", str(tmp_path / "out")],
+                              capture_output=True, text=True, env={**os.environ, **env})
+        assert done.returncode == 2, done.stderr
+        assert done.stderr.count("\n") == 1 and "not one of auto, compiled, numpy" in done.stderr
+        assert "Traceback" not in done.stderr
