@@ -1,6 +1,8 @@
 """The laws of the loop itself, between the parts: the drive, the sensors' reading, bounds, the traces.
 
-Each mirrors one piece of `sim.simulation._Kernel.step` (the numpy path), operation for operation.
+The numpy path (`sim.simulation._Kernel.step`) calls them as the compiled loop does; `zero_rows` and
+`add_errors` are the compiled loop's forms of a boolean-mask assignment and of `ErrorBlocks` (tested
+equal, bit for bit, in tests/test_kernel.py).
 """
 
 from __future__ import annotations
@@ -20,26 +22,22 @@ def zero_rows(values: np.ndarray, frozen: np.ndarray) -> None:
 
 @law
 def within(values: np.ndarray, bound: float) -> bool:
-    """Whether every value lies in [−bound, bound] (False for NaN)."""
-    for value in values.flat:
-        if not (value <= bound and value >= -bound):
-            return False
-    return True
+    """Whether every value lies in [−bound, bound] (False where one is NaN)."""
+    return bool(np.max(values) <= bound and np.min(values) >= -bound)
 
 
 @law
 def drive(command: np.ndarray, ctrl: np.ndarray, lagged: bool, lag_step: np.ndarray, beta: np.ndarray,
           no_lag: np.ndarray, current_high: np.ndarray, current_low: np.ndarray) -> None:
-    """The current loop's lag I ← I + β (I_cmd − I) (where lagged), then the running peaks of I."""
+    """The current I (ctrl) from the command: the current loop's lag I ← I + β (I_cmd − I), exact for a command
+    held over the step, where lagged (no_lag (n, joints) True: I = I_cmd); then the running peaks of I."""
     if lagged:
         np.subtract(command, ctrl, lag_step)
         np.multiply(lag_step, beta, lag_step)
         np.add(ctrl, lag_step, ctrl)
-        for arm in range(ctrl.shape[0]):
-            if no_lag[arm, 0]:
-                ctrl[arm, :] = command[arm, :]
-    np.maximum(current_high, ctrl, current_high)
-    np.minimum(current_low, ctrl, current_low)
+        ctrl[:, :] = np.where(no_lag, command, ctrl)
+    current_high[:, :] = np.maximum(current_high, ctrl)  # (numpy deprecates a positional out here)
+    current_low[:, :] = np.minimum(current_low, ctrl)
 
 
 @law
@@ -60,12 +58,7 @@ def read_sensors(k: int, substeps: int, period: float, in_order: bool, sensor_to
 @law
 def state_within(qd: np.ndarray, max_speed: float, error: np.ndarray, max_error: float) -> bool:
     """Whether every joint speed is within ±max_speed and every error at most max_error (False for NaN)."""
-    if not within(qd, max_speed):
-        return False
-    for value in error:
-        if not value <= max_error:
-            return False
-    return True
+    return within(qd, max_speed) and bool(np.max(error) <= max_error)
 
 
 @law

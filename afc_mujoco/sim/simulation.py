@@ -34,6 +34,7 @@ from afc_mujoco.disturbances import DisturbanceSet
 from afc_mujoco.kernel.law import HAVE_NUMBA, EngineError
 from afc_mujoco.kernel.law import engine as choose_engine
 from afc_mujoco.kernel.loop import CHECK_CURRENT, CONTINUE, LoopParts, cheap_optimisation, compiled_loop
+from afc_mujoco.kernel.steps import drive, read_sensors, state_within, within
 from afc_mujoco.sensors.chain import SensorChain
 from afc_mujoco.sim.metrics import (
     MAX_CURRENT_A,
@@ -50,7 +51,6 @@ from afc_mujoco.sim.tracking import ErrorBlocks, SiteTrackError, TrackError
 
 ProgressCallback = Callable[[int], None]
 BLOCK_STEPS = 1000  # steps per TraceBlock handed to on_block while a batch runs
-_max, _min = np.maximum.reduce, np.minimum.reduce  # whole-array max/min; NaN propagates
 
 
 @dataclass(frozen=True)
@@ -248,7 +248,7 @@ class _Kernel:
         model, n, nj, h = batch.model, batch.n_arms, batch.n_joints, run.settings.timestep_s
         data = mujoco.MjData(model)
         q, qd, ctrl = batch.reshape(data.qpos), batch.reshape(data.qvel), batch.reshape(data.ctrl)
-        sensor_adr = batch.torque_sensor_adr.ravel()
+        sensor_adr = batch.torque_sensor_adr.ravel().astype(np.int64)
         in_order = np.array_equal(sensor_adr, np.arange(nj * n))  # the sensors are the first, in arm order
         sensor_torque = batch.reshape(data.sensordata[: nj * n])
         q[:] = ref.q[0]
@@ -273,7 +273,7 @@ class _Kernel:
         lags = np.array([s.actuator.current_lag_s for s in run.scenarios])
         lagged = bool((lags > 0).any())
         beta = np.where(lags > 0, -np.expm1(-h / np.where(lags > 0, lags, 1.0)), 1.0)[:, None]  # (n, 1)
-        no_lag = (lags == 0)[:, None]
+        no_lag = np.broadcast_to((lags == 0)[:, None], (n, nj)).copy()
         command = np.zeros((n, nj)) if lagged else ctrl  # what the controllers ask for [A]
         lag_step = np.zeros((n, nj))
         last_qd, last_q = qd.copy(), q.copy()
@@ -324,35 +324,23 @@ class _Kernel:
                         controller.commanded(command[arms])
                 if any_frozen:
                     command[frozen] = 0.0
-                if not (_max(command, None) <= MAX_CURRENT_A and _min(command, None) >= -MAX_CURRENT_A):  # NaN fails
+                if not within(command, MAX_CURRENT_A):  # NaN fails
                     bad = diverged_current(command) & ~frozen
                     if bad.any():
                         freeze(bad, k)
-            if lagged:
-                np.subtract(command, ctrl, out=lag_step)
-                np.multiply(lag_step, beta, out=lag_step)
-                np.add(ctrl, lag_step, out=ctrl)
-                np.copyto(ctrl, command, where=no_lag)
-            np.maximum(current_high, ctrl, out=current_high)
-            np.minimum(current_low, ctrl, out=current_low)
+            drive(command, ctrl, lagged, lag_step, beta, no_lag, current_high, current_low)
             for applier in per_step:
                 applier.before_step(k, k * h)
             np.copyto(last_q, q)
             mujoco.mj_step(model, data)
 
-            if in_order:
-                np.copyto(torque_measured, sensor_torque)  # read during step k: traced, seen at the next instant
-            else:
-                data.sensordata.take(sensor_adr, out=torque_measured.reshape(-1))
-            if (k + 1) % substeps == 0:  # a control period ends: what the next instant measures
-                np.subtract(qd, last_qd, out=qdd_measured)
-                np.divide(qdd_measured, period, out=qdd_measured)
-                np.copyto(last_qd, qd)
+            # The torque read during step k (traced, seen at the next instant); Δq̇/T when a control period ends.
+            read_sensors(k, substeps, period, in_order, sensor_torque, data.sensordata, sensor_adr, torque_measured,
+                         qd, last_qd, qdd_measured)
             error = tracking(q, ref_end_point[k + 1], errors.row())
             if any_frozen:
                 error[frozen] = 0.0
-            if not (_max(qd, None) <= MAX_JOINT_SPEED_RAD_S and _min(qd, None) >= -MAX_JOINT_SPEED_RAD_S
-                    and _max(error, None) <= MAX_TRACK_ERROR_M):  # NaN fails; q not finite makes error NaN
+            if not state_within(qd, MAX_JOINT_SPEED_RAD_S, error, MAX_TRACK_ERROR_M):  # NaN fails (q too: error NaN)
                 bad = diverged_state(qd, q, error) & ~frozen
                 if bad.any():
                     freeze(bad, k + 1)
@@ -392,14 +380,13 @@ class _Kernel:
         error_buffer = np.zeros(n)
         self.error = error_buffer
         groups = np.array([[arms.start, arms.stop] for arms, _ in run.controllers], dtype=np.int64)
-        trace_rows = () if recorder is None else (
-            recorder.current, recorder.torque, recorder.q, recorder.qd, recorder.error)
+        trace_rows = () if recorder is None else recorder.rows
         estimate_rows = np.zeros((0, n, nj)) if recorder is None else recorder.estimate
         inertia_rows = np.zeros((0, n, nj)) if recorder is None else recorder.inertia
         state = (model._address, data._address, q, qd, ctrl, command, qdd_measured, torque_measured, last_qd, last_q,
                  ref.q, ref.qd, ref.qdd, ref_end_point, substeps, period, h, limits, limited, lagged, lag_step, beta,
                  no_lag, current_high, current_low, in_order, sensor_torque, data.sensordata,
-                 np.asarray(sensor_adr, dtype=np.int64), frozen, error_buffer, sums.total, sums.total_sq,
+                 sensor_adr, frozen, error_buffer, sums.total, sums.total_sq,
                  sums.maximum, count, MAX_CURRENT_A, MAX_JOINT_SPEED_RAD_S, MAX_TRACK_ERROR_M)
         track_arguments = tracking.compiled()[1]
         arguments = (*controller_arguments, *commanded_arguments, *signal_arrays, *applier_arguments)

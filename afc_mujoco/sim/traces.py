@@ -9,6 +9,7 @@ import numpy as np
 
 from afc_mujoco.arms.path import JointReference
 from afc_mujoco.controllers import Controller
+from afc_mujoco.kernel.steps import write_trace
 from afc_mujoco.sensors.chain import SensorChain
 
 
@@ -96,8 +97,12 @@ class TraceRecorder:
     def step(self, k: int, current: np.ndarray, torque_measured: np.ndarray, q: np.ndarray, qd: np.ndarray,
              error: np.ndarray) -> None:
         """Step k's inputs and the state it reached (k+1). The sensor read during step k is what it applied."""
-        self.current[k], self.torque[k], self.q[k + 1], self.qd[k + 1], self.error[k + 1] = (
-            current, torque_measured, q, qd, error)
+        write_trace(k, current, torque_measured, q, qd, error, *self.rows)
+
+    @property
+    def rows(self) -> tuple[np.ndarray, ...]:
+        """The arrays `write_trace` fills: current, torque, q, qd, error."""
+        return self.current, self.torque, self.q, self.qd, self.error
 
     def measurement(self, k: int, chain: SensorChain) -> None:
         """What the controllers saw at step k through the chain (held between instants), and the truth."""
