@@ -36,8 +36,8 @@ def drive(command: np.ndarray, ctrl: np.ndarray, lagged: bool, lag_step: np.ndar
         np.multiply(lag_step, beta, lag_step)
         np.add(ctrl, lag_step, ctrl)
         ctrl[:, :] = np.where(no_lag, command, ctrl)
-    current_high[:, :] = np.maximum(current_high, ctrl)  # (numpy deprecates a positional out here)
-    current_low[:, :] = np.minimum(current_low, ctrl)
+    np.fmax(current_high, ctrl, current_high)  # fmax: NaN skipped, but a NaN current freezes the arm (no peak)
+    np.fmin(current_low, ctrl, current_low)
 
 
 @law
