@@ -1,46 +1,64 @@
-"""How fast is `afc-mujoco bench`, against bare MuJoCo stepping of the same model?
+"""How fast is `afc-mujoco bench`, against bare MuJoCo stepping of the same model, on each engine?
 
-Runs the paper's eight cases (one batch of eight arms, 10 s, RK4, 1 ms) through the closed-loop
-simulation, then steps the same compiled eight-arm model with `mj_step` alone for the same number
-of steps, in the same process, several times each; reports the best of each and their ratio.
-The machine is shared and noisy: compare the ratio, not the absolute times.
+1. In one process: bench's batch (the paper's eight cases, one batch of eight arms, 10 s, RK4,
+   1 ms; model compilation included) through `BatchRun` on each engine, against bare `mj_step`
+   of the same compiled model for the same number of steps; best of --repeats.
+2. End to end: the command `afc-mujoco bench` (with its recording, and with --no-record) as a new
+   process on each engine, against a new process that only loads the same model (saved as .mjb)
+   and bare-steps the same work (`python -c "import mujoco; ..."`); interleaved, best of --repeats.
+   The compiled engine's machine code comes from numba's cache (warmed first).
+3. Compilation: `afc-mujoco --engine compiled bench --no-record` with an empty cache folder (every
+   loop compiled) against the same with the warm cache; the difference is the one-time compile.
 
     python benchmarks/bench_speed.py [--repeats 5] [--json benchmarks/bench_speed.json]
+
+The machine is shared and noisy: compare the ratios, not the absolute times.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
+import subprocess
+import sys
+import tempfile
 import time
 from pathlib import Path
 
 import mujoco
-import numpy as np
 
 from afc_mujoco.controllers import AFCGains, PDGains
+from afc_mujoco.kernel.law import HAVE_NUMBA
 from afc_mujoco.paper.bench import bench_scenarios
 from afc_mujoco.sim.scenario import SimulationSettings
 from afc_mujoco.sim.simulation import BatchRun
 
+ENGINES = ("numpy", "compiled") if HAVE_NUMBA else ("numpy",)
+GOAL_END_TO_END = 1.2  # bench within 1.2x of a process that loads the model and bare-steps the same work
+BARE_PROCESS = """
+import sys, mujoco
+model = mujoco.MjModel.from_binary_path(sys.argv[1])
+data = mujoco.MjData(model)
+mujoco.mj_forward(model, data)
+for _ in range(int(sys.argv[2])):
+    mujoco.mj_step(model, data)
+"""
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--json", type=Path, default=None, help="also write the result here")
-    args = parser.parse_args()
 
+def in_process(repeats: int) -> dict[str, object]:
     settings = SimulationSettings()
     scenarios = bench_scenarios(AFCGains(), PDGains(), settings)
     n_arms, n_steps = len(scenarios), settings.n_steps
-    closed, bare = [], []
-    for _ in range(args.repeats):
-        start = time.perf_counter()
-        run = BatchRun(scenarios)  # model compilation is part of what `bench` costs
-        run.run()
-        closed.append(time.perf_counter() - start)
-
+    closed: dict[str, list[float]] = {engine: [] for engine in ENGINES}
+    bare: list[float] = []
+    for _ in range(repeats):
+        for engine in ENGINES:
+            start = time.perf_counter()
+            run = BatchRun(scenarios, engine=engine)  # model compilation is part of what `bench` costs
+            run.run()
+            closed[engine].append(time.perf_counter() - start)
         model = run.batch.model
         data = mujoco.MjData(model)
         mujoco.mj_forward(model, data)
@@ -48,21 +66,78 @@ def main() -> None:
         for _ in range(n_steps):
             mujoco.mj_step(model, data)
         bare.append(time.perf_counter() - start)
-
     arm_steps = n_arms * n_steps
-    result = {
-        "what": "bench's eight cases, 10 s at 1 ms RK4, one batch of 8 arms",
-        "repeats": args.repeats,
-        "bench_wall_time_s": min(closed),
-        "bench_arm_steps_per_s": arm_steps / min(closed),
-        "bare_mj_step_wall_time_s": min(bare),
+    return {
+        "bench_simulation_s": {engine: min(t) for engine, t in closed.items()},
+        "bare_mj_step_s": min(bare),
         "bare_arm_steps_per_s": arm_steps / min(bare),
-        "closed_loop_over_bare_speed": min(bare) / min(closed),
-        "machine": f"{platform.machine()}, {platform.python_version()}, mujoco {mujoco.__version__}",
-        "spread_bench_s": [float(np.min(closed)), float(np.max(closed))],
+        "closed_loop_over_bare": {engine: min(bare) / min(t) for engine, t in closed.items()},
     }
-    for key, value in result.items():
-        print(f"{key:32s} {value}")
+
+
+def _wall(command: list[str], env: dict[str, str]) -> float:
+    start = time.perf_counter()
+    subprocess.run(command, check=True, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    return time.perf_counter() - start
+
+
+def end_to_end(repeats: int, folder: Path) -> dict[str, object]:
+    settings = SimulationSettings()
+    run = BatchRun(bench_scenarios(AFCGains(), PDGains(), settings))
+    model_file = folder / "bench.mjb"
+    mujoco.mj_saveModel(run.batch.model, str(model_file), None)
+    bare_command = [sys.executable, "-c", BARE_PROCESS, str(model_file), str(settings.n_steps)]
+    env = dict(os.environ)
+    cli = [sys.executable, "-m", "afc_mujoco"]
+    variants = {f"{engine}{suffix}": [*cli, "--engine", engine, "bench", *extra, "--out"]
+                for engine in ENGINES for suffix, extra in (("", []), (" --no-record", ["--no-record"]))}
+    for j, command in enumerate(variants.values()):  # warm: numba's cache, the OS's file cache
+        _wall([*command, str(folder / f"warm-{j}")], env)
+    walls: dict[str, list[float]] = {name: [] for name in (*variants, "bare process")}
+    for i in range(repeats):
+        walls["bare process"].append(_wall(bare_command, env))
+        for name, command in variants.items():
+            walls[name].append(_wall([*command, str(folder / f"out-{i}-{len(walls[name])}-{name.replace(' ', '')}")], env))
+    best = {name: min(t) for name, t in walls.items()}
+    return {
+        "wall_s": best,
+        "spread_s": {name: [min(t), max(t)] for name, t in walls.items()},
+        "over_bare_process": {name: best[name] / best["bare process"] for name in variants},
+        "bare_command": "python -c '<load bench.mjb, mj_forward, 10,000 x mj_step>'",
+    }
+
+
+def compile_time(folder: Path) -> dict[str, float]:
+    command = [sys.executable, "-m", "afc_mujoco", "--engine", "compiled", "bench", "--no-record", "--out"]
+    cache = folder / "cache"
+    cold = _wall([*command, str(folder / "cold")], {**os.environ, "AFC_MUJOCO_CACHE": str(cache)})
+    warm = min(_wall([*command, str(folder / f"warm-compiled-{i}")], {**os.environ, "AFC_MUJOCO_CACHE": str(cache)})
+               for i in range(2))
+    return {"cold_cache_s": cold, "warm_cache_s": warm, "compile_s": cold - warm}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--json", type=Path, default=None, help="also write the result here")
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory() as temporary:
+        folder = Path(temporary)
+        result: dict[str, object] = {
+            "what": "bench's eight cases, 10 s at 1 ms RK4, one batch of 8 arms",
+            "machine": f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
+                       f"mujoco {mujoco.__version__}",
+            "repeats": args.repeats,
+            "load_average_at_start": list(os.getloadavg()),
+            "in_process": in_process(args.repeats),
+            "end_to_end": end_to_end(args.repeats, folder),
+        }
+        if HAVE_NUMBA:
+            result["compilation"] = compile_time(folder)
+    ratios = result["end_to_end"]["over_bare_process"]  # type: ignore[index]
+    result["goal"] = {f"{name}: bench within {GOAL_END_TO_END}x of the bare process": ratio <= GOAL_END_TO_END
+                      for name, ratio in ratios.items()}
+    print(json.dumps(result, indent=2))
     if args.json:
         args.json.write_text(json.dumps(result, indent=2) + "\n")
 

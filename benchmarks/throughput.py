@@ -1,13 +1,19 @@
-"""Closed-loop AFC throughput against bare MuJoCo stepping: per batch, and for a 1,000-scenario sweep.
+"""Closed-loop throughput against bare MuJoCo stepping: per batch, per engine, and for a 1,000-scenario sweep.
 
-Part 1, one batch in one process, for each shipped arm: N AFC scenarios (N = 1, 16, 256 on the
-paper's arm, 1 and 256 on the others; the paper's four disturbance cases in turn, RK4, 1 ms; c =
-0.8, or 0.25 on the three-link arm, whose stable range ends at c = 0.32) stepped by `BatchRun.run`,
-against bare `mj_step` of the same
-compiled batch: same start state (on the path, with the path's joint velocity), same constant
-disturbances, zero control, nothing else in the loop. Repeats are interleaved and the best of
-each is kept; the machine is shared and noisy, so read the ratios. The bare loop from rest (all
-zeros, a little faster still) is reported too.
+Part 1, one batch in one process, for each shipped arm: N scenarios of a controller (AFC and PD;
+N = 1, 16, 256; the paper's four disturbance cases in turn, RK4, 1 ms; AFC's c = 0.8, or 0.25 on
+the three-link arm, whose stable range ends at c = 0.32) stepped by `BatchRun.run` on each engine
+(numpy; compiled, with numba), against bare stepping of the same compiled batch: same start state
+(on the path, with the path's joint velocity), same constant disturbances, zero control, joint
+limits off (the controlled arm never reaches them; an uncontrolled PUMA would fall onto them and
+pay for constraints the closed loop never has), nothing else in the loop. Bare stepping is timed
+twice: `mj_step` called from Python (the baseline the goals name) and from a compiled loop (what
+MuJoCo alone costs). A third ceiling, "MuJoCo's share", runs every MuJoCo call the closed loop
+makes (`mj_step`; AFC's `mj_kinematics`, `mj_comPos`, `mj_crb` on its own MjData; for arms without
+the closed form, `mj_kinematics` for the tip) from a compiled loop with nothing in between: the
+closed loop's limit. Repeats are interleaved and the best of each is kept; the machine is shared
+and noisy, so read the ratios. Compile time is not in these figures (the compiled loop is loaded
+from numba's cache; benchmarks/bench_speed.py reports compile and load times).
 
 Part 2, a sweep on every core: 1,000 ten-second AFC scenarios (c: 10 values x the 4 disturbance
 cases x payload_mass_kg: 25 values, RK4, 1 ms) through `run_sweep` with the local executor,
@@ -33,9 +39,11 @@ from pathlib import Path
 
 import mujoco
 
-from afc_mujoco.arms.arm import DEFAULT_ARM, SHIPPED_ARMS, Arm, load_arm
-from afc_mujoco.controllers import AFCGains
+from afc_mujoco.arms.arm import SHIPPED_ARMS, Arm, load_arm
+from afc_mujoco.arms.reference import closed_form_for
+from afc_mujoco.controllers import AFCGains, PDGains
 from afc_mujoco.disturbances import DisturbanceSet
+from afc_mujoco.kernel.law import HAVE_NUMBA
 from afc_mujoco.paper.table import PAPER_DISTURBANCES
 from afc_mujoco.sim.scenario import Scenario, SimulationSettings
 from afc_mujoco.sim.simulation import BatchRun
@@ -45,70 +53,128 @@ from afc_mujoco.sweep.run import run_sweep
 from afc_mujoco.sweep.spec import build_spec
 
 LOAD_AT_START = os.getloadavg()
-GOAL_RATIO = 0.70
-GOAL_SWEEP_S = 60.0
+GOAL_RATIO = 0.90  # closed loop / bare mj_step from Python, at every batch size (issue: "at MuJoCo's own speed")
+GOAL_SWEEP_RATIO = 1 / 1.1  # a 1,000 x 10 s sweep within 1.1x of bare stepping of the same batches
 SWEEP_PARAMS = ("c=0.45:0.9:10", "disturbance=none,torque,spring,harmonic", "payload_mass_kg=0:0.6:25")
 ARM_C = {"two_link": 0.8, "three_link": 0.25, "puma560": 0.8}  # inside each arm's stable range (README)
+ENGINES = ("numpy", "compiled") if HAVE_NUMBA else ("numpy",)
+
+if HAVE_NUMBA:
+    import numba
+
+    from afc_mujoco.kernel.law import register_laws
+    from afc_mujoco.kernel.mujoco_c import mj_comPos, mj_crb, mj_kinematics, mj_step
+
+    register_laws()  # numba learns MuJoCo's C functions
+
+    @numba.njit(cache=True)
+    def _steps(model: int, data: int, n_steps: int) -> None:
+        for _ in range(n_steps):
+            mj_step(model, data)
+
+    @numba.njit(cache=True)
+    def _mujoco_share(model: int, data: int, controller_data: int, dynamics: bool, tip: bool, n_steps: int) -> None:
+        for _ in range(n_steps):
+            if dynamics:
+                mj_kinematics(model, controller_data)
+                mj_comPos(model, controller_data)
+                mj_crb(model, controller_data)
+            mj_step(model, data)
+            if tip:
+                mj_kinematics(model, data)
 
 
-def batch_scenarios(n: int, n_steps: int, arm: Arm) -> list[Scenario]:
-    """n AFC scenarios on the arm at the paper's settings, the four disturbance cases in turn."""
+def batch_scenarios(n: int, n_steps: int, arm: Arm, controller: str = "afc") -> list[Scenario]:
+    """n scenarios of the controller on the arm at the paper's settings, the four disturbance cases in turn."""
     cases = list(PAPER_DISTURBANCES.values())
     settings = SimulationSettings(duration_s=n_steps * 0.001)
-    gains = AFCGains(c=ARM_C.get(arm.name, 0.8))
+    gains = AFCGains(c=ARM_C.get(arm.name, 0.8)) if controller == "afc" else PDGains()
     return [Scenario(arm=arm, controller=gains, disturbances=cases[i % len(cases)], simulation=settings)
             for i in range(n)]
 
 
-def bare_step_time(run: BatchRun, *, from_rest: bool) -> float:
-    """Seconds of n_steps bare mj_step of run's compiled batch (same start and constant disturbances)."""
-    model, batch = run.batch.model, run.batch
+def _bare_start(run: BatchRun) -> tuple[mujoco.MjModel, mujoco.MjData]:
+    """The batch's model with joint limits off, and an MjData at the closed loop's start."""
+    model = run.batch.model
+    model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_LIMIT)
     data = mujoco.MjData(model)
-    if not from_rest:
-        batch.reshape(data.qpos)[:] = run.reference.q[0]
-        batch.reshape(data.qvel)[:] = run.reference.qd[0]
-        DisturbanceSet([s.disturbances for s in run.scenarios], batch, data).start()  # the constant torques
+    run.batch.reshape(data.qpos)[:] = run.reference.q[0]
+    run.batch.reshape(data.qvel)[:] = run.reference.qd[0]
+    DisturbanceSet([s.disturbances for s in run.scenarios], run.batch, data).start()  # the constant torques
     mujoco.mj_forward(model, data)
+    return model, data
+
+
+def bare_step_time(run: BatchRun) -> float:
+    """Seconds of n_steps bare mj_step from Python of run's compiled batch (same start, constant disturbances)."""
+    model, data = _bare_start(run)
     start = time.perf_counter()
     for _ in range(run.settings.n_steps):
         mujoco.mj_step(model, data)
-    return time.perf_counter() - start
+    elapsed = time.perf_counter() - start
+    model.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_LIMIT)
+    return elapsed
 
 
-def per_batch(sizes: list[int], repeats: int, quick: bool, arm: Arm) -> list[dict[str, float]]:
-    rows = []
+def compiled_ceilings(run: BatchRun, controller: str) -> tuple[float, float]:
+    """Seconds of bare mj_step from a compiled loop, and of every MuJoCo call the closed loop makes."""
+    model, data = _bare_start(run)
+    _steps(model._address, data._address, 2)
+    start = time.perf_counter()
+    _steps(model._address, data._address, run.settings.n_steps)
+    bare = time.perf_counter() - start
+    model, data = _bare_start(run)
+    controller_data = mujoco.MjData(model)
+    tip = closed_form_for(run.arm, run.scenarios[0].followed) is None
+    arguments = (model._address, data._address, controller_data._address, controller == "afc", tip)
+    _mujoco_share(*arguments, 2)
+    start = time.perf_counter()
+    _mujoco_share(*arguments, run.settings.n_steps)
+    share = time.perf_counter() - start
+    model.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_LIMIT)
+    return bare, share
+
+
+def per_batch(sizes: list[int], repeats: int, quick: bool, arm: Arm, controller: str) -> list[dict[str, object]]:
+    rows: list[dict[str, object]] = []
     for n in sizes:
         n_steps = int(min(20_000, max(1_000, 500_000 // n)) // (4 if quick else 1))
-        closed, bare, rest = [], [], []
+        times: dict[str, list[float]] = {name: [] for name in (*ENGINES, "bare", "bare_compiled", "mujoco_share")}
+        if HAVE_NUMBA:  # compile (or load from the cache) before timing: compile time is bench_speed.py's
+            BatchRun(batch_scenarios(n, 10, arm, controller), engine="compiled").run()
         for _ in range(repeats):
-            run = BatchRun(batch_scenarios(n, n_steps, arm))
-            start = time.perf_counter()
-            run.run()
-            closed.append(time.perf_counter() - start)
-            bare.append(bare_step_time(run, from_rest=False))
-            rest.append(bare_step_time(run, from_rest=True))
+            for engine in ENGINES:
+                run = BatchRun(batch_scenarios(n, n_steps, arm, controller), engine=engine)
+                start = time.perf_counter()
+                run.run()
+                times[engine].append(time.perf_counter() - start)
+                assert run.engine_used == engine
+            times["bare"].append(bare_step_time(run))
+            if HAVE_NUMBA:
+                bare_compiled, share = compiled_ceilings(run, controller)
+                times["bare_compiled"].append(bare_compiled)
+                times["mujoco_share"].append(share)
         arm_steps = n * n_steps
-        row = {
-            "arms": n,
-            "steps": n_steps,
-            "closed_loop_us_per_arm_step": 1e6 * min(closed) / arm_steps,
-            "bare_us_per_arm_step": 1e6 * min(bare) / arm_steps,
-            "bare_from_rest_us_per_arm_step": 1e6 * min(rest) / arm_steps,
-            "closed_loop_arm_steps_per_s": arm_steps / min(closed),
-            "bare_arm_steps_per_s": arm_steps / min(bare),
-            "closed_over_bare": min(bare) / min(closed),
-            "closed_over_bare_from_rest": min(rest) / min(closed),
-        }
+        us = {name: 1e6 * min(t) / arm_steps for name, t in times.items() if t}
+        row: dict[str, object] = {"arm": arm.name, "controller": controller, "arms": n, "steps": n_steps,
+                                  "us_per_arm_step": us}
+        row["over_bare"] = {engine: us["bare"] / us[engine] for engine in ENGINES}
+        if HAVE_NUMBA:
+            row["compiled_over_bare_compiled"] = us["bare_compiled"] / us["compiled"]
+            row["compiled_over_mujoco_share"] = us["mujoco_share"] / us["compiled"]
         rows.append(row)
-        print(f"  {arm.name:10s} {n:4d} arms x {n_steps:6d} steps: closed loop {row['closed_loop_us_per_arm_step']:6.2f} us/arm-step, "
-              f"bare {row['bare_us_per_arm_step']:5.2f} (from rest {row['bare_from_rest_us_per_arm_step']:5.2f}), "
-              f"closed/bare {row['closed_over_bare']:.2f} ({row['closed_over_bare_from_rest']:.2f})", flush=True)
+        ratios = " ".join(f"{engine} {ratio:.2f}" for engine, ratio in row["over_bare"].items())  # type: ignore[union-attr]
+        print(f"  {arm.name:10s} {controller:3s} {n:4d} arms x {n_steps:6d} steps [us/arm-step]: "
+              + " ".join(f"{name} {value:.2f}" for name, value in us.items())
+              + f" | /bare: {ratios}"
+              + (f" | compiled/MuJoCo's share {row['compiled_over_mujoco_share']:.2f}" if HAVE_NUMBA else ""),
+              flush=True)
     return rows
 
 
 def _bare_batch(batch: Batch) -> int:
     run = BatchRun(list(batch.scenarios))
-    bare_step_time(run, from_rest=False)
+    bare_step_time(run)
     return batch.arm_steps
 
 
@@ -159,31 +225,33 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--quick", action="store_true", help="shorter runs (2 s sweep scenarios)")
     parser.add_argument("--arms", default=",".join(SHIPPED_ARMS), help="arms of part 1, comma-separated")
+    parser.add_argument("--no-sweep", action="store_true", help="part 1 only")
     parser.add_argument("--json", type=Path, default=Path(__file__).with_name("throughput.json"))
     args = parser.parse_args()
 
-    print("one batch, one process (AFC closed loop vs bare mj_step of the same batch):")
-    per_arm = {name: per_batch([1, 16, 256] if name == DEFAULT_ARM else [1, 256], args.repeats, args.quick,
-                               load_arm(name)) for name in args.arms.split(",")}
-    batches = per_arm.get(DEFAULT_ARM) or next(iter(per_arm.values()))
-    print("a 1,000-scenario sweep on every core (vs the same batches stepped bare):")
-    sweep = sweep_vs_ceiling(args.workers, 2.0 if args.quick else 10.0, max(1, min(args.repeats, 2)))
-    big = batches[-1]
-    goals = {
-        f"closed/bare at {big['arms']} arms >= {GOAL_RATIO}": big["closed_over_bare"] >= GOAL_RATIO,
-        f"1,000 x {sweep['duration_s']:g} s scenarios in under {GOAL_SWEEP_S:g} s": sweep["sweep_wall_s"] < GOAL_SWEEP_S,
-    }
+    print(f"one batch, one process (closed loop on {', '.join(ENGINES)} vs bare mj_step of the same batch):")
+    rows = [row for name in args.arms.split(",") for controller in ("afc", "pd")
+            for row in per_batch([1, 16, 256], args.repeats, args.quick, load_arm(name), controller)]
+    sweep = None
+    if not args.no_sweep:
+        print("a 1,000-scenario sweep on every core (vs the same batches stepped bare):")
+        sweep = sweep_vs_ceiling(args.workers, 2.0 if args.quick else 10.0, max(1, min(args.repeats, 2)))
+    best = ENGINES[-1]
+    goals = {f"{row['controller']} on {row['arm']} at {row['arms']} arms: {best}/bare >= {GOAL_RATIO}":
+             row["over_bare"][best] >= GOAL_RATIO for row in rows}  # type: ignore[index]
+    if sweep is not None:
+        goals[f"1,000 x {sweep['duration_s']:g} s sweep within 1.1x of bare stepping"] = \
+            sweep["sweep_over_bare"] >= GOAL_SWEEP_RATIO
     for text, met in goals.items():
         print(f"{'MET ' if met else 'MISS'}  {text}")
     result = {
-        "what": "closed-loop AFC arm-steps per second against bare mj_step of the same batches",
+        "what": "closed-loop arm-steps per second, per engine, against bare mj_step of the same batches",
         "machine": f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
-                   f"mujoco {mujoco.__version__}",
+                   f"mujoco {mujoco.__version__}" + (f", numba {numba.__version__}" if HAVE_NUMBA else ""),
         "load_average_at_start": list(LOAD_AT_START),
         "repeats": args.repeats,
         "quick": args.quick,
-        "per_batch": batches,
-        "per_arm": per_arm,
+        "per_batch": rows,
         "arm_c": ARM_C,
         "sweep": sweep,
         "goals": goals,

@@ -3,11 +3,13 @@
 A law is written once, in numpy calls that numba also compiles (outputs passed positionally,
 `np.subtract(a, b, out)`, in-place operators, slices). From Python it is the plain function, so the
 numpy path runs exactly the numpy code; inside numba-compiled code it is compiled with its caller
-(`numba.extending.register_jitable`). Without numba (the `fast` extra) `law` changes nothing.
+(`numba.extending.register_jitable`, done by `register_laws` before a loop compiles, so that runs on
+the numpy path never import numba). Without numba (the `fast` extra) `law` changes nothing.
 """
 
 from __future__ import annotations
 
+import importlib.util
 import os
 from collections.abc import Callable
 from typing import TypeVar
@@ -19,23 +21,31 @@ F = TypeVar("F", bound=Callable[..., object])
 ENGINES = ("auto", "compiled", "numpy")
 ENGINE_VARIABLE = "AFC_MUJOCO_ENGINE"
 
-try:
-    from numba.extending import register_jitable as _register_jitable
-
-    HAVE_NUMBA = True
-except ImportError:  # the `fast` extra is not installed: only the numpy path
-    HAVE_NUMBA = False
-
+HAVE_NUMBA = importlib.util.find_spec("numba") is not None  # not imported until a loop is compiled (0.15 s)
 
 LAW_MODULES: set[str] = set()  # the modules that define laws: what compiled loops depend on
+_LAWS: list[Callable[..., object]] = []
+_REGISTERED = [0]  # how many of _LAWS numba knows
 
 
 def law(fn: F) -> F:
     """Mark fn as a law: unchanged from Python, compiled into the loop that calls it."""
     LAW_MODULES.add(fn.__module__)
-    if HAVE_NUMBA:
-        _register_jitable(fn)  # returns the plain function; compiled code sees its overload
+    _LAWS.append(fn)
     return fn
+
+
+def register_laws() -> None:
+    """Make every law defined so far known to numba (`register_jitable`), and MuJoCo's C functions: before
+    compiling a loop. Imports numba on its first call."""
+    from numba.extending import register_jitable
+
+    from afc_mujoco.kernel.mujoco_c import register_c_functions
+
+    register_c_functions()
+    for fn in _LAWS[_REGISTERED[0]:]:
+        register_jitable(fn)  # returns the plain function; compiled code sees its overload
+    _REGISTERED[0] = len(_LAWS)
 
 
 class EngineError(AfcMujocoError, ValueError):

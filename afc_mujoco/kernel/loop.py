@@ -27,7 +27,7 @@ from pathlib import Path
 import mujoco
 
 from afc_mujoco.kernel import steps  # noqa: F401  (its laws count in the fingerprint)
-from afc_mujoco.kernel.law import LAW_MODULES
+from afc_mujoco.kernel.law import LAW_MODULES, register_laws
 
 CACHE_VARIABLE = "AFC_MUJOCO_CACHE"
 CONTINUE, CHECK_CURRENT, CHECK_STATE = 0, 1, 2  # where run_steps stopped (the phase to resume at)
@@ -160,6 +160,7 @@ _LOADED: dict[str, Callable[..., tuple[int, int]]] = {}
 
 def compiled_loop(parts: LoopParts) -> Callable[..., tuple[int, int]]:
     """The compiled `run_steps` for these parts: from this process's memory, the cache, or compiled now."""
+    register_laws()
     source = source_of(parts)
     key = hashlib.sha256((source + _fingerprint(parts)).encode()).hexdigest()[:20]
     if key in _LOADED:

@@ -13,8 +13,6 @@ from pathlib import Path
 
 import mujoco
 
-from afc_mujoco.kernel.law import HAVE_NUMBA
-
 
 def _library_path() -> str:
     folder = Path(mujoco.__file__).parent
@@ -26,7 +24,29 @@ def _library_path() -> str:
 
 _PATH = _library_path()
 _LIBRARY = ctypes.CDLL(_PATH)
-if HAVE_NUMBA:
+
+
+class CFunction:
+    """One void MuJoCo function of pointer arguments (and C ints at the positions `ints`)."""
+
+    def __init__(self, symbol: str, n_pointers: int, ints: tuple[int, ...] = ()) -> None:
+        self.symbol = symbol
+        self.int_positions = ints
+        self.n_arguments = n_pointers + len(ints)
+        argtypes = [ctypes.c_int if i in ints else ctypes.c_void_p for i in range(self.n_arguments)]
+        self._call = ctypes.CFUNCTYPE(None, *argtypes)((symbol, _LIBRARY))
+
+    def __call__(self, *args: int) -> None:
+        self._call(*args)
+
+
+_NUMBA_READY = [False]
+
+
+def register_c_functions() -> None:
+    """Teach numba these functions (by symbol, linked from libmujoco): once, before compiling a loop."""
+    if _NUMBA_READY[0]:
+        return
     import llvmlite.binding
     from numba.core import types
     from numba.core.imputils import lower_constant
@@ -34,31 +54,16 @@ if HAVE_NUMBA:
 
     llvmlite.binding.load_library_permanently(_PATH)
 
-
-class CFunction:
-    """One void MuJoCo function of pointer arguments (and ints where `ints` names their positions)."""
-
-    def __init__(self, symbol: str, n_pointers: int, ints: tuple[int, ...] = ()) -> None:
-        self.symbol = symbol
-        n = n_pointers + len(ints)
-        argtypes = [ctypes.c_int if i in ints else ctypes.c_void_p for i in range(n)]
-        self._call = ctypes.CFUNCTYPE(None, *argtypes)((symbol, _LIBRARY))
-        if HAVE_NUMBA:
-            self.numba_type = types.ExternalFunction(
-                symbol, types.void(*(types.intc if i in ints else types.voidptr for i in range(n))))
-
-    def __call__(self, *args: int) -> None:
-        self._call(*args)
-
-
-if HAVE_NUMBA:
     @typeof_impl.register(CFunction)
-    def _typeof_c_function(value: CFunction, context: object) -> object:
-        return value.numba_type
+    def _typeof(value: CFunction, context: object) -> object:
+        arguments = (types.intc if i in value.int_positions else types.voidptr for i in range(value.n_arguments))
+        return types.ExternalFunction(value.symbol, types.void(*arguments))
 
     @lower_constant(types.ExternalFunction)
-    def _lower_c_function(context, builder, ty, value):  # type: ignore[no-untyped-def]
+    def _lower(context, builder, ty, value):  # type: ignore[no-untyped-def]
         return context.get_dummy_value()
+
+    _NUMBA_READY[0] = True
 
 
 mj_step = CFunction("mj_step", 2)
