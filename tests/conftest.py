@@ -1,5 +1,6 @@
 """Make the source tree importable when pytest is run without installing the package."""
 
+import os
 import sys
 from pathlib import Path
 
@@ -17,6 +18,8 @@ def run_cli(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str])
 
     def invoke(*args: str) -> tuple[int, str, str]:
         monkeypatch.setattr(sys, "argv", ["afc-mujoco", *args])
+        # the command sets AFC_MUJOCO_ENGINE for its batches (and sweep workers): undone after the test
+        monkeypatch.setenv("AFC_MUJOCO_ENGINE", os.environ.get("AFC_MUJOCO_ENGINE", "auto"))
         with pytest.raises(SystemExit) as exit_info:
             main()
         out, err = capsys.readouterr()

@@ -11,6 +11,7 @@ import dataclasses
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -195,3 +196,28 @@ def test_a_bad_engine_name_is_one_line_and_exit_2(tmp_path):
         assert done.returncode == 2, done.stderr
         assert done.stderr.count("\n") == 1 and "not one of auto, compiled, numpy" in done.stderr
         assert "Traceback" not in done.stderr
+
+
+def test_a_users_law_controller_runs_compiled_with_the_numbers_of_its_python_twin(run_cli, tmp_path):
+    """benchmarks/examples/critical_pd_compiled.py (a LawController in the user's own file) runs in the
+    compiled loop, and gives the bits of the Python-path controller benchmarks/examples/critical_pd.py."""
+    from afc_mujoco.controllers import CONTROLLERS
+
+    examples = Path(__file__).resolve().parent.parent / "benchmarks" / "examples"
+    compiled_cls = CONTROLLERS.get(f"{examples / 'critical_pd_compiled.py'}:CriticalPDCompiled")
+    python_cls = CONTROLLERS.get(f"{examples / 'critical_pd.py'}:CriticalPD")
+    for disturbances in every_disturbance()[:3]:
+        law_run = BatchRun([Scenario(controller=compiled_cls.parameters(kp=900.0), disturbances=disturbances,
+                                     simulation=SHORT)], keep_traces=True)
+        (by_law,) = law_run.run()
+        assert law_run.engine_used == "compiled"
+        plain_run = BatchRun([Scenario(controller=python_cls.parameters(kp=900.0), disturbances=disturbances,
+                                       simulation=SHORT)], keep_traces=True)
+        (by_python,) = plain_run.run()
+        assert plain_run.engine_used == "numpy"
+        np.testing.assert_array_equal(by_law.traces.current_a, by_python.traces.current_a)
+        np.testing.assert_array_equal(by_law.traces.q, by_python.traces.q)
+    reference = f"{examples / 'critical_pd_compiled.py'}:CriticalPDCompiled"
+    code, out, err = run_cli("--engine", "compiled", "run", "--controller", reference, "--duration", "0.3",
+                             "--no-record", "--out", str(tmp_path / "run"))
+    assert code == 0, err

@@ -23,14 +23,14 @@ ENGINE_VARIABLE = "AFC_MUJOCO_ENGINE"
 
 HAVE_NUMBA = importlib.util.find_spec("numba") is not None  # not imported until a loop is compiled (0.15 s)
 
-LAW_MODULES: set[str] = set()  # the modules that define laws: what compiled loops depend on
+LAW_FILES: set[str] = set()  # the source files that define laws: what compiled loops depend on
 _LAWS: list[Callable[..., object]] = []
 _REGISTERED = [0]  # how many of _LAWS numba knows
 
 
 def law(fn: F) -> F:
     """Mark fn as a law: unchanged from Python, compiled into the loop that calls it."""
-    LAW_MODULES.add(fn.__module__)
+    LAW_FILES.add(fn.__code__.co_filename)
     _LAWS.append(fn)
     return fn
 

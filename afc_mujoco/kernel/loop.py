@@ -26,8 +26,12 @@ from pathlib import Path
 
 import mujoco
 
-from afc_mujoco.kernel import steps  # noqa: F401  (its laws count in the fingerprint)
-from afc_mujoco.kernel.law import LAW_MODULES, register_laws
+from afc_mujoco.kernel import law as law_module
+from afc_mujoco.kernel import (
+    mujoco_c,
+    steps,  # noqa: F401  (its laws count in the fingerprint)
+)
+from afc_mujoco.kernel.law import LAW_FILES, register_laws
 
 CACHE_VARIABLE = "AFC_MUJOCO_CACHE"
 CONTINUE, CHECK_CURRENT, CHECK_STATE = 0, 1, 2  # where run_steps stopped (the phase to resume at)
@@ -130,13 +134,17 @@ def cache_folder() -> Path:
 
 
 def _fingerprint(parts: LoopParts) -> str:
-    """A hash of everything the compiled code depends on: the source files of every module that defines laws
-    (laws call laws; a user's own among them) and of the loop's own imports, and the library versions."""
+    """A hash of everything the compiled code depends on: the package's files that define laws (laws call
+    laws), the files of the parts' own laws (a user's), the loop's own modules, and the library versions."""
     import numba
 
     digest = hashlib.sha256(f"{mujoco.__version__} {numba.__version__} {sys.version}".encode())
-    modules = {*LAW_MODULES, "afc_mujoco.kernel.loop", "afc_mujoco.kernel.mujoco_c", "afc_mujoco.kernel.law"}
-    for file in sorted({Path(inspect.getfile(sys.modules[name])) for name in modules}):
+    package = Path(inspect.getfile(law_module)).parent.parent
+    own = {Path(__file__), Path(inspect.getfile(law_module)), Path(inspect.getfile(mujoco_c))}
+    built_in = {Path(file) for file in LAW_FILES if Path(file).is_relative_to(package)}
+    given = {Path(fn.__code__.co_filename) for fn in (*parts.currents, *parts.appliers, parts.tracking,
+                                                     *(c for c in parts.commanded if c is not None))}
+    for file in sorted({*own, *built_in, *given}):
         digest.update(file.read_bytes())
     return digest.hexdigest()[:16]
 
