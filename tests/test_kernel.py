@@ -179,14 +179,29 @@ def test_a_controller_without_a_compiled_form_runs_on_the_numpy_path_and_compile
         insist.run()
 
 
-def test_sensors_that_are_not_ideal_take_the_numpy_path():
-    sensors, actuator = PRESETS["lab"]
-    scenario = Scenario(controller=AFCGains(), sensors=sensors, actuator=actuator, simulation=SHORT)
-    batch = BatchRun([scenario])
-    assert batch.run()[0].stable and batch.engine_used == "numpy"
-    with pytest.raises(EngineError, match="sensors are not ideal"):
-        BatchRun([scenario], engine="compiled").run()
-    assert SensorSettings().ideal
+SENSORS = [
+    PRESETS["lab"][0],  # encoder, differenced velocity, low-passed acceleration, noisy filtered torque, delay
+    SensorSettings(angle_noise_rad=1e-4, velocity_noise_rad_s=1e-3, torque_noise_nm=0.05, seed=7),
+    SensorSettings(velocity="observer", acceleration="observer", observer_bandwidth_hz=40.0, angle="encoder"),
+    SensorSettings(acceleration="lowpass", acceleration_order=3, matched_filter=True, torque_order=1,
+                   angle_bias_rad=1e-3, torque_bias_nm=0.1, delay_periods=2),
+]
+
+
+def test_the_sensor_chain_runs_compiled_with_the_numpy_numbers():
+    """Noise (numpy's generators, refilled from Python every 1,024 instants), encoders, observers, filters,
+    delays, each beside the others in one batch, with the lab drive, a 2 ms control period: the same numbers."""
+    _, lab_drive = PRESETS["lab"]
+    settings = SimulationSettings(duration_s=2.5, control_substeps=2)  # 1,250 instants: one refill
+    scenarios = [Scenario(controller=gains, sensors=sensors, actuator=lab_drive, disturbances=disturbances,
+                          simulation=settings)
+                 for sensors in SENSORS for gains in (AFCGains(), PDGains())
+                 for disturbances in every_disturbance()[:3]]
+    compiled, used = run(scenarios, "compiled")
+    assert used == "compiled"
+    numpy_path, _ = run(scenarios, "numpy")
+    assert all(r.traces.acceleration_measured is not None for r in compiled)
+    assert_same(compiled, numpy_path, exact=False)
 
 
 def test_a_bad_engine_name_is_one_line_and_exit_2(tmp_path):

@@ -9,6 +9,7 @@ the numpy path never import numba). Without numba (the `fast` extra) `law` chang
 
 from __future__ import annotations
 
+import functools
 import importlib.util
 import os
 from collections.abc import Callable
@@ -35,10 +36,31 @@ def law(fn: F) -> F:
     return fn
 
 
+_PRIMITIVES: list[tuple[Callable[..., object], Callable[..., object]]] = []
+
+
+def primitive(compiled: Callable[..., object]) -> Callable[[F], F]:
+    """Mark fn as a primitive: one operation that numpy and numba each do best their own way (a gather by
+    fancy indexing in numpy, a loop in numba), compiled as `compiled`; the two are tested equal."""
+    def mark(fn: F) -> F:
+        _PRIMITIVES.append((fn, compiled))
+        return fn
+    return mark
+
+
+def _typing_of(compiled: Callable[..., object]) -> Callable[..., object]:
+    """numba's overload typing function for a primitive: any argument types give `compiled` (whose
+    signature it shows, as numba requires of the two)."""
+    @functools.wraps(compiled)
+    def typing(*args: object) -> Callable[..., object]:
+        return compiled
+    return typing
+
+
 def register_laws() -> None:
     """Make every law defined so far known to numba (`register_jitable`), and MuJoCo's C functions: before
     compiling a loop. Imports numba on its first call."""
-    from numba.extending import register_jitable
+    from numba.extending import overload, register_jitable
 
     from afc_mujoco.kernel.mujoco_c import register_c_functions
 
@@ -46,6 +68,9 @@ def register_laws() -> None:
     for fn in _LAWS[_REGISTERED[0]:]:
         register_jitable(fn)  # returns the plain function; compiled code sees its overload
     _REGISTERED[0] = len(_LAWS)
+    while _PRIMITIVES:
+        fn, compiled = _PRIMITIVES.pop()
+        overload(fn)(_typing_of(compiled))
 
 
 class EngineError(AfcMujocoError, ValueError):

@@ -84,3 +84,14 @@ def write_trace(k: int, ctrl: np.ndarray, torque_measured: np.ndarray, q: np.nda
     q_rows[k + 1] = q
     qd_rows[k + 1] = qd
     error_rows[k + 1] = error
+
+
+@law
+def write_measurement(k: int, seen_qdd: np.ndarray, seen_torque: np.ndarray, true_qdd: np.ndarray,
+                      true_torque: np.ndarray, seen_qdd_rows: np.ndarray, seen_torque_rows: np.ndarray,
+                      true_qdd_rows: np.ndarray, true_torque_rows: np.ndarray) -> None:
+    """What the controllers saw at step k through the sensor chain (held between instants), and the truth."""
+    seen_qdd_rows[k] = seen_qdd
+    seen_torque_rows[k] = seen_torque
+    true_qdd_rows[k] = true_qdd
+    true_torque_rows[k] = true_torque

@@ -15,37 +15,36 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from afc_mujoco.sensors.filters import AlphaBetaGamma, LowpassCascade, lowpass_gain
+from afc_mujoco.kernel.law import law, primitive
+from afc_mujoco.sensors.filters import AlphaBetaGamma, LowpassCascade, alpha_beta_gamma, lowpass_cascade, lowpass_gain
 from afc_mujoco.sensors.settings import SensorSettings
 
 NOISE_BLOCK = 1024  # control instants of noise drawn at once per arm
 
 
 class _Noise:
-    """Standard normal samples (n, 3, joints) per control instant: angle, velocity, torque."""
+    """Standard normal samples (n, 3, joints) per control instant: angle, velocity, torque (`row` the next)."""
 
     def __init__(self, seeds: Sequence[int], n_joints: int) -> None:
         self.generators = [np.random.Generator(np.random.PCG64(seed)) for seed in seeds]
         self.block = np.zeros((len(seeds), NOISE_BLOCK, 3, n_joints))
-        self.row = NOISE_BLOCK
+        self.row = np.full(1, NOISE_BLOCK, dtype=np.int64)
 
-    def next(self) -> np.ndarray:
-        if self.row == NOISE_BLOCK:
+    def refill(self) -> None:
+        """The next block of samples, when the last one is used up."""
+        if self.row[0] == NOISE_BLOCK:
             for arm, generator in enumerate(self.generators):
                 self.block[arm] = generator.standard_normal((NOISE_BLOCK, 3, self.block.shape[-1]))
-            self.row = 0
-        self.row += 1
-        return self.block[:, self.row - 1]
+            self.row[0] = 0
 
 
 def _column(settings: Sequence[SensorSettings], field: str) -> np.ndarray:
     return np.array([[float(getattr(s, field))] for s in settings])  # (n, 1)
 
 
-def _modes(settings: Sequence[SensorSettings], field: str) -> list[tuple[str, np.ndarray]]:
-    """The values of a choice field present in the batch, each with its (n, 1) arm mask."""
-    values = [getattr(s, field) for s in settings]
-    return [(v, np.array([[x == v] for x in values])) for v in dict.fromkeys(values)]
+def _mask(column: np.ndarray, full: np.ndarray) -> tuple[np.ndarray, bool]:
+    """An (n, 1) arm mask as an (n, joints) one, and whether any arm is in it."""
+    return column & full, bool(column.any())
 
 
 class SensorChain:
@@ -63,8 +62,6 @@ class SensorChain:
         self.angle_noise, self.angle_bias = _column(settings, "angle_noise_rad"), _column(settings, "angle_bias_rad")
         self.velocity_noise = _column(settings, "velocity_noise_rad_s")
         self.torque_noise, self.torque_bias = _column(settings, "torque_noise_nm"), _column(settings, "torque_bias_nm")
-        self.velocity_modes = _modes(settings, "velocity")
-        self.acceleration_modes = _modes(settings, "acceleration")
         self.noise = _Noise([s.seed for s in settings], n_joints) if any(s.noisy for s in settings) else None
         bandwidth = np.array([s.observer_bandwidth_hz for s in settings])
         uses_observer = any("observer" in (s.velocity, s.acceleration) for s in settings)
@@ -88,56 +85,124 @@ class SensorChain:
         depth = max(s.delay_periods for s in settings) + 1
         self.delays = np.array([s.delay_periods for s in settings])
         self.history = np.zeros((depth, 4, *shape))  # ring of (angle, velocity, acceleration, torque)
-        self.arms = np.arange(n)
-        self.started = False
+        self.started = np.zeros(1, dtype=bool)
+        full = np.ones(shape, dtype=bool)
+        velocity_mode = np.array([[s.velocity] for s in settings])
+        acceleration_mode = np.array([[s.acceleration] for s in settings])
+        observer = self.observer or AlphaBetaGamma(bandwidth, period_s, q0, qd0)  # unused without "observer"
+        noise = self.noise
+        self.arguments = (
+            period_s, self.true_qdd, self.last_true_qd, self.true_torque,
+            noise is not None, noise.block if noise is not None else np.zeros((n, 1, 3, n_joints)),
+            noise.row if noise is not None else np.zeros(1, dtype=np.int64),
+            self.angle, self.angle_bias, self.angle_noise, bool(self.encoder.any()), self.encoder & full,
+            self.resolution, np.where(self.encoder, self.resolution, 1.0),
+            self.observer is not None, observer.arguments,
+            *_mask(velocity_mode == "tachometer", full), *_mask(velocity_mode == "difference", full),
+            *_mask(velocity_mode == "observer", full),
+            self.velocity, self.velocity_noise, self.last_angle, self.difference, self.last_velocity, self.started,
+            *_mask(acceleration_mode == "observer", full),
+            self.acceleration_filter.arguments, self.sensor, self.torque_bias, self.torque_noise,
+            self.torque_filter.arguments, self.matched_filter.arguments, self.history, self.delays,
+            self.q, self.qd, self.qdd, self.torque)
 
     def measure(self, j: int, q: np.ndarray, qd: np.ndarray, torque: np.ndarray) -> None:
         """Control instant j: true angle q, velocity qd (n, joints) and the torque sensor's reading."""
-        np.subtract(qd, self.last_true_qd, out=self.true_qdd)
-        self.true_qdd /= self.period
-        if j == 0:
-            self.true_qdd[...] = 0.0
-        np.copyto(self.last_true_qd, qd)
-        np.copyto(self.true_torque, torque)
-        noise = self.noise.next() if self.noise is not None else None
-        angle, velocity = self.angle, self.velocity
-        np.add(q, self.angle_bias, out=angle)
-        if noise is not None:
-            angle += self.angle_noise * noise[:, 0]
-        if self.encoder.any():
-            np.copyto(angle, np.round(angle / np.where(self.encoder, self.resolution, 1.0)) * self.resolution,
-                      where=self.encoder)
-        if self.observer is not None:
-            self.observer(angle)
-        for mode, mask in self.velocity_modes:
-            if mode == "tachometer":
-                value = qd + self.velocity_noise * noise[:, 1] if noise is not None else qd
-            elif mode == "difference":
-                value = (angle - self.last_angle) / self.period
-            else:
-                value = self.observer.qd  # type: ignore[union-attr]
-            np.copyto(velocity, value, where=mask)
-        np.copyto(self.last_angle, angle)
-        acceleration = self.difference
-        np.subtract(velocity, self.last_velocity, out=acceleration)
-        acceleration /= self.period
-        if not self.started:  # no period has ended yet: nothing to difference (as the ideal chain)
-            acceleration[...] = 0.0
-            self.started = True
-        np.copyto(self.last_velocity, velocity)
-        for mode, mask in self.acceleration_modes:
-            if mode == "observer":
-                np.copyto(acceleration, self.observer.qdd, where=mask)  # type: ignore[union-attr]
-        self.acceleration_filter(acceleration)  # arms not on "lowpass" have no sections: unchanged
-        sensor = self.sensor
-        np.add(torque, self.torque_bias, out=sensor)
-        if noise is not None:
-            sensor += self.torque_noise * noise[:, 2]
-        self.torque_filter(sensor)
-        self.matched_filter(sensor)
-        slot = j % len(self.history)
-        for channel, value in enumerate((angle, velocity, acceleration, sensor)):
-            self.history[slot, channel] = value
-        late = np.maximum(j - self.delays, 0) % len(self.history)  # (n,) the slot each arm reads
-        for channel, out in enumerate((self.q, self.qd, self.qdd, self.torque)):
-            out[...] = self.history[late, channel, self.arms]
+        if self.noise is not None:
+            self.noise.refill()
+        measure(j, q, qd, torque, *self.arguments)
+
+    @property
+    def noise_state(self) -> tuple[bool, np.ndarray, np.ndarray]:
+        """(noisy, the block, its next row) of `needs_noise`, for the compiled loop."""
+        return self.arguments[4], self.arguments[5], self.arguments[6]
+
+    def refill(self) -> None:
+        """A new block of noise if the last is used up (the generators are numpy's: Python draws them)."""
+        if self.noise is not None:
+            self.noise.refill()
+
+
+@law
+def needs_noise(noisy: bool, block: np.ndarray, row: np.ndarray) -> bool:
+    """Whether the next `measure` needs a new block of noise from Python (`SensorChain.refill`)."""
+    return noisy and row[0] == block.shape[1]
+
+
+def _rows_of_arms_loop(history: np.ndarray, slots: np.ndarray, channel: int, out: np.ndarray) -> None:
+    for arm in range(slots.size):
+        out[arm] = history[slots[arm], channel, arm]
+
+
+@primitive(_rows_of_arms_loop)
+def rows_of_arms(history: np.ndarray, slots: np.ndarray, channel: int, out: np.ndarray) -> None:
+    """out[arm] = history[slots[arm], channel, arm] for every arm (numpy: one fancy index; numba: a loop)."""
+    out[...] = history[slots, channel, np.arange(len(slots))]
+
+
+@law
+def measure(j: int, q: np.ndarray, qd: np.ndarray, torque: np.ndarray, period: float, true_qdd: np.ndarray,
+            last_true_qd: np.ndarray, true_torque: np.ndarray, noisy: bool, noise_block: np.ndarray,
+            noise_row: np.ndarray, angle: np.ndarray, angle_bias: np.ndarray, angle_noise: np.ndarray,
+            any_encoder: bool, encoder: np.ndarray, resolution: np.ndarray, safe_resolution: np.ndarray,
+            has_observer: bool, observer: tuple, tachometer: np.ndarray, any_tachometer: bool,
+            differencing: np.ndarray, any_differencing: bool, observing: np.ndarray, any_observing: bool,
+            velocity: np.ndarray, velocity_noise: np.ndarray, last_angle: np.ndarray, acceleration: np.ndarray,
+            last_velocity: np.ndarray, started: np.ndarray, observed_acceleration: np.ndarray,
+            any_observed_acceleration: bool, acceleration_filter: tuple, sensor: np.ndarray, torque_bias: np.ndarray,
+            torque_noise: np.ndarray, torque_filter: tuple, matched_filter: tuple, history: np.ndarray,
+            delays: np.ndarray, out_q: np.ndarray, out_qd: np.ndarray, out_qdd: np.ndarray,
+            out_torque: np.ndarray) -> None:
+    """The measured angle, velocity, acceleration and torque of control instant j into out_* (n, joints),
+    from the truth (q, qd, the torque sensor's reading); the noise of this instant is noise_block's row."""
+    np.subtract(qd, last_true_qd, true_qdd)
+    true_qdd /= period
+    if j == 0:
+        true_qdd[:, :] = 0.0
+    last_true_qd[:, :] = qd
+    true_torque[:, :] = torque
+    noise = noise_block[:, noise_row[0]]  # (n, 3, joints); all zeros and never used without noise
+    if noisy:
+        noise_row[0] += 1
+    np.add(q, angle_bias, angle)
+    if noisy:
+        angle += angle_noise * noise[:, 0]
+    if any_encoder:
+        angle[:, :] = np.where(encoder, np.round(angle / safe_resolution) * resolution, angle)
+    if has_observer:
+        alpha_beta_gamma(angle, *observer)
+    if any_tachometer:
+        if noisy:
+            velocity[:, :] = np.where(tachometer, qd + velocity_noise * noise[:, 1], velocity)
+        else:
+            velocity[:, :] = np.where(tachometer, qd, velocity)
+    if any_differencing:
+        velocity[:, :] = np.where(differencing, (angle - last_angle) / period, velocity)
+    if any_observing:
+        velocity[:, :] = np.where(observing, observer[5], velocity)
+    last_angle[:, :] = angle
+    np.subtract(velocity, last_velocity, acceleration)
+    acceleration /= period
+    if not started[0]:  # no period has ended yet: nothing to difference (as the ideal chain)
+        acceleration[:, :] = 0.0
+        started[0] = True
+    last_velocity[:, :] = velocity
+    if any_observed_acceleration:
+        acceleration[:, :] = np.where(observed_acceleration, observer[6], acceleration)
+    lowpass_cascade(acceleration, *acceleration_filter)  # arms not on "lowpass" have no sections: unchanged
+    np.add(torque, torque_bias, sensor)
+    if noisy:
+        sensor += torque_noise * noise[:, 2]
+    lowpass_cascade(sensor, *torque_filter)
+    lowpass_cascade(sensor, *matched_filter)
+    depth = history.shape[0]
+    slot = j % depth
+    history[slot, 0] = angle
+    history[slot, 1] = velocity
+    history[slot, 2] = acceleration
+    history[slot, 3] = sensor
+    late = np.maximum(j - delays, 0) % depth  # (n,) the slot each arm reads
+    rows_of_arms(history, late, 0, out_q)
+    rows_of_arms(history, late, 1, out_qd)
+    rows_of_arms(history, late, 2, out_qdd)
+    rows_of_arms(history, late, 3, out_torque)

@@ -6,8 +6,11 @@ Each is a law on arrays with its state in preallocated buffers: no Python object
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
+
+from afc_mujoco.kernel.law import law
 
 
 def lowpass_gain(cutoff_hz: np.ndarray, period_s: float) -> np.ndarray:
@@ -22,23 +25,32 @@ class LowpassCascade:
         """gains: (n,) α of each arm; orders: (n,) number of sections of each arm (0: none)."""
         depth = int(orders.max(initial=0))
         self.alpha = np.ones((depth, len(gains), 1))  # (sections, n, 1)
-        self.bypass = np.ones((depth, len(gains), 1), dtype=bool)  # arms without this section: input unchanged
+        self.bypass = np.ones((depth, len(gains), n_joints), dtype=bool)  # arms without this section: input kept
         for section in range(depth):
             self.alpha[section, orders > section, 0] = gains[orders > section]
-            self.bypass[section, orders > section, 0] = False
+            self.bypass[section, orders > section] = False
         self.state = np.zeros((depth, len(gains), n_joints))
         self.scratch = np.zeros((len(gains), n_joints))
+        self.arguments = (self.alpha, self.bypass, self.state, self.scratch)
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """Filter one sample x (n, joints) in place and return it."""
-        for section in range(len(self.state)):
-            y = self.state[section]
-            np.subtract(x, y, out=self.scratch)
-            self.scratch *= self.alpha[section]
-            y += self.scratch
-            np.copyto(y, x, where=self.bypass[section])  # exactly x: y + (x − y) may differ from x by a rounding
-            np.copyto(x, y)
-        return x
+        return lowpass_cascade(x, *self.arguments)
+
+
+@law
+def lowpass_cascade(x: np.ndarray, alpha: np.ndarray, bypass: np.ndarray, state: np.ndarray,
+                    scratch: np.ndarray) -> np.ndarray:
+    """x (n, joints) through the sections y ← y + α (x − y) in turn, in place; where a section is bypassed the
+    output is exactly x (y + (x − y) may differ from x by a rounding)."""
+    for section in range(state.shape[0]):
+        y = state[section]
+        np.subtract(x, y, scratch)
+        scratch *= alpha[section]
+        y += scratch
+        y[:, :] = np.where(bypass[section], x, y)
+        x[:, :] = y
+    return x
 
 
 def observer_gains(bandwidth_hz: np.ndarray, period_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -63,10 +75,21 @@ class AlphaBetaGamma:
 
     def __call__(self, z: np.ndarray) -> None:
         """Update with the measured angle z (n, joints) [rad]: predict over one period, then correct."""
-        t = self.period
-        self.q += t * self.qd + 0.5 * t * t * self.qdd
-        self.qd += t * self.qdd
-        np.subtract(z, self.q, out=self.residual)
-        self.q += self.alpha * self.residual
-        self.qd += self.beta * self.residual
-        self.qdd += self.gamma * self.residual
+        alpha_beta_gamma(z, *self.arguments)
+
+    @property
+    def arguments(self) -> tuple[Any, ...]:
+        """The arguments of `alpha_beta_gamma` after z."""
+        return self.period, self.alpha, self.beta, self.gamma, self.q, self.qd, self.qdd, self.residual
+
+
+@law
+def alpha_beta_gamma(z: np.ndarray, t: float, alpha: np.ndarray, beta: np.ndarray, gamma: np.ndarray,
+                     q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, residual: np.ndarray) -> None:
+    """One update of the α-β-γ observer (q, qd, qdd (n, joints) in place) with the measured angle z over t [s]."""
+    q += t * qd + 0.5 * t * t * qdd
+    qd += t * qdd
+    np.subtract(z, q, residual)
+    q += alpha * residual
+    qd += beta * residual
+    qdd += gamma * residual

@@ -33,7 +33,7 @@ from afc_mujoco.controllers.dynamics import DynamicsModel
 from afc_mujoco.disturbances import DisturbanceSet
 from afc_mujoco.kernel.law import HAVE_NUMBA, EngineError
 from afc_mujoco.kernel.law import engine as choose_engine
-from afc_mujoco.kernel.loop import CHECK_CURRENT, CONTINUE, LoopParts, cheap_optimisation, compiled_loop
+from afc_mujoco.kernel.loop import CHECK_CURRENT, CONTINUE, NEED_NOISE, LoopParts, cheap_optimisation, compiled_loop
 from afc_mujoco.kernel.steps import drive, read_sensors, state_within, within
 from afc_mujoco.sensors.chain import SensorChain
 from afc_mujoco.sim.metrics import (
@@ -367,8 +367,7 @@ class _Kernel:
         self.engine = "numpy"
         if run.engine == "numpy":
             return
-        parts = _loop_parts(run, disturbances, tracking, recorder) if chain is None else \
-            "its sensors are not ideal (the sensor chain runs on the numpy path)"
+        parts = _loop_parts(run, disturbances, tracking, recorder, measured=chain is not None)
         if isinstance(parts, str):
             if run.engine == "compiled":
                 raise EngineError(f"this batch cannot run compiled: {parts}")
@@ -389,6 +388,17 @@ class _Kernel:
                  sensor_adr, frozen, error_buffer, sums.total, sums.total_sq,
                  sums.maximum, count, MAX_CURRENT_A, MAX_JOINT_SPEED_RAD_S, MAX_TRACK_ERROR_M)
         track_arguments = tracking.compiled()[1]
+        if chain is None:
+            chain_arguments: tuple[object, ...] = ()
+            noise_state: tuple[object, ...] = ()
+            measurement_rows: tuple[object, ...] = ()
+        else:
+            chain_arguments, noise_state = chain.arguments, chain.noise_state
+            measurement_rows = (chain.true_qdd, chain.true_torque,
+                                *(recorder.measurement_rows if recorder is not None else ()))
+            if recorder is not None:
+                recorder.has_chain = True
+        seen_arrays = tuple(seen)
         arguments = (*controller_arguments, *commanded_arguments, *signal_arrays, *applier_arguments)
         compiling = True
 
@@ -399,10 +409,15 @@ class _Kernel:
             while True:
                 with cheap_optimisation() if compiling else contextlib.nullcontext():  # the first call compiles
                     k, where = loop(k, k1, phase, any_frozen, state, groups, trace_rows, estimate_rows, inertia_rows,
-                                    track_arguments, *arguments)
+                                    track_arguments, seen_arrays, chain_arguments, noise_state, measurement_rows,
+                                    *arguments)
                 compiling = False
                 if where == CONTINUE:
                     return True
+                if where == NEED_NOISE:
+                    chain.refill()  # type: ignore[union-attr]
+                    phase = 0
+                    continue
                 if where == CHECK_CURRENT:
                     bad = diverged_current(command) & ~frozen
                     if bad.any():
@@ -442,7 +457,7 @@ LoopArguments = tuple[LoopParts, list[tuple[object, ...]], list[tuple[object, ..
 
 
 def _loop_parts(run: BatchRun, disturbances: DisturbanceSet, tracking: TrackError | SiteTrackError,
-                recorder: TraceRecorder | None) -> LoopArguments | str:
+                recorder: TraceRecorder | None, *, measured: bool) -> LoopArguments | str:
     """The batch's parts as the compiled loop takes them, or why it cannot (a part without a compiled form)."""
     if not HAVE_NUMBA:
         return "numba is not installed (pip install 'afc-mujoco[fast]')"
@@ -470,7 +485,8 @@ def _loop_parts(run: BatchRun, disturbances: DisturbanceSet, tracking: TrackErro
         appliers.append(compiled[0])
         applier_arguments.append(compiled[1])
     parts = LoopParts(currents=tuple(currents), commanded=tuple(commanded), appliers=tuple(appliers),
-                      tracking=tracking.compiled()[0], traced=recorder is not None, signals=tuple(signals))
+                      tracking=tracking.compiled()[0], traced=recorder is not None, signals=tuple(signals),
+                      measured=measured)
     return parts, controller_arguments, commanded_arguments, signal_arrays, applier_arguments
 
 

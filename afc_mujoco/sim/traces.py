@@ -9,7 +9,7 @@ import numpy as np
 
 from afc_mujoco.arms.path import JointReference
 from afc_mujoco.controllers import Controller
-from afc_mujoco.kernel.steps import write_trace
+from afc_mujoco.kernel.steps import write_measurement, write_trace
 from afc_mujoco.sensors.chain import SensorChain
 
 
@@ -106,9 +106,13 @@ class TraceRecorder:
 
     def measurement(self, k: int, chain: SensorChain) -> None:
         """What the controllers saw at step k through the chain (held between instants), and the truth."""
-        self.seen_qdd[k], self.seen_torque[k] = chain.qdd, chain.torque
-        self.true_qdd[k], self.true_torque[k] = chain.true_qdd, chain.true_torque
+        write_measurement(k, chain.qdd, chain.torque, chain.true_qdd, chain.true_torque, *self.measurement_rows)
         self.has_chain = True
+
+    @property
+    def measurement_rows(self) -> tuple[np.ndarray, ...]:
+        """The arrays `write_measurement` fills: what was seen (acceleration, torque), then the truth."""
+        return self.seen_qdd, self.seen_torque, self.true_qdd, self.true_torque
 
     def signals(self, k: int, arms: slice, controller: Controller) -> None:
         """The signals the controller exposes after its call at step k."""
