@@ -87,7 +87,6 @@ class DOBController(OuterLoopController):
         self.alpha = q_filter_gain(self.per_joint("cutoff_rad_s"), context.timestep_s)
         self.torque = np.zeros_like(self.kp)  # τ_{k−1}
         self.signals["disturbance_estimate_nm"][...] = 0.0  # d̂_0
-
         self.form = CompiledForm(
             dob_currents, (*self.outer_loop, self.dynamics.handle, self.c, self.alpha, self.kt, self.torque,
                            self.signals["inertia_estimate_kgm2"], self.signals["disturbance_estimate_nm"], self.current),

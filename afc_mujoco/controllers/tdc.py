@@ -75,7 +75,6 @@ class TDCController(OuterLoopController):
         super().__init__(params, context)
         self.c = self.per_joint("c")
         self.torque = np.zeros_like(self.kp)  # τ_{k−1}: nothing commanded before the first step
-
         self.form = CompiledForm(
             tdc_currents, (*self.outer_loop, self.dynamics.handle, self.c, self.kt, self.torque,
                            self.signals["inertia_estimate_kgm2"], self.signals["disturbance_estimate_nm"], self.current),

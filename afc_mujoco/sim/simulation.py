@@ -311,6 +311,23 @@ class _Kernel:
                     mujoco.mj_initCtrlHistory(model, data, actuator, None, np.zeros((samples, 1)))
             disturbances.freeze(arms)
 
+        def current_broke(k: int) -> None:
+            """The command of instant k broke the current rule somewhere: stop the arms that broke it."""
+            bad = diverged_current(command) & ~frozen
+            if bad.any():
+                freeze(bad, k)
+
+        def state_broke(k: int, error: np.ndarray) -> bool:
+            """The state after step k broke a rule somewhere: stop the arms that broke it (no error for them);
+            False when every arm is stopped and nothing records the rest."""
+            bad = diverged_state(qd, q, error) & ~frozen
+            if bad.any():
+                freeze(bad, k + 1)
+                error[frozen] = 0.0
+                if stop_when_all_frozen and frozen.all():
+                    return False
+            return True
+
         def step(k: int) -> bool:
             if k % substeps == 0:  # a control instant: the controllers run, their current is held
                 if chain is not None:
@@ -325,9 +342,7 @@ class _Kernel:
                 if any_frozen:
                     command[frozen] = 0.0
                 if not within(command, MAX_CURRENT_A):  # NaN fails
-                    bad = diverged_current(command) & ~frozen
-                    if bad.any():
-                        freeze(bad, k)
+                    current_broke(k)
             drive(command, ctrl, lagged, lag_step, beta, no_lag, current_high, current_low)
             for applier in per_step:
                 applier.before_step(k, k * h)
@@ -341,12 +356,8 @@ class _Kernel:
             if any_frozen:
                 error[frozen] = 0.0
             if not state_within(qd, MAX_JOINT_SPEED_RAD_S, error, MAX_TRACK_ERROR_M):  # NaN fails (q too: error NaN)
-                bad = diverged_state(qd, q, error) & ~frozen
-                if bad.any():
-                    freeze(bad, k + 1)
-                    error[frozen] = 0.0
-                    if stop_when_all_frozen and frozen.all():
-                        return False
+                if not state_broke(k, error):
+                    return False
             errors.commit()
             self.error = error
             return True
@@ -419,17 +430,11 @@ class _Kernel:
                     phase = 0
                     continue
                 if where == CHECK_CURRENT:
-                    bad = diverged_current(command) & ~frozen
-                    if bad.any():
-                        freeze(bad, k)
+                    current_broke(k)
                     phase = 1
                 else:
-                    bad = diverged_state(qd, q, error_buffer) & ~frozen
-                    if bad.any():
-                        freeze(bad, k + 1)
-                        error_buffer[frozen] = 0.0
-                        if stop_when_all_frozen and frozen.all():
-                            return False
+                    if not state_broke(k, error_buffer):
+                        return False
                     phase = 2
 
         def accumulator() -> ErrorAccumulator:
