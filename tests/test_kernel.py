@@ -8,6 +8,7 @@ libraries (numpy's and the C library's through LLVM), so those are held to 1e-12
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
 import subprocess
 import sys
@@ -236,3 +237,28 @@ def test_a_users_law_controller_runs_compiled_with_the_numbers_of_its_python_twi
     code, out, err = run_cli("--engine", "compiled", "run", "--controller", reference, "--duration", "0.3",
                              "--no-record", "--out", str(tmp_path / "run"))
     assert code == 0, err
+
+
+def test_without_numba_every_command_runs_on_the_numpy_path_and_compiled_says_how_to_get_it(tmp_path):
+    """numba blocked in a fresh process (as if the `fast` extra were not installed): bench runs and gives the
+    same metrics as with it; asking for the compiled engine is one line naming the extra, exit 2."""
+    blocked = "import sys; sys.modules['numba'] = None; from afc_mujoco.cli.entry import main; main()"
+    args = ["bench", "--duration", "0.3", "--no-record", "--out"]
+    without = subprocess.run([sys.executable, "-c", blocked, *args, str(tmp_path / "without")],
+                             capture_output=True, text=True)
+    assert without.returncode == 0, without.stderr
+    with_numba = subprocess.run([sys.executable, "-m", "afc_mujoco", "--engine", "compiled", *args,
+                                 str(tmp_path / "with")], capture_output=True, text=True)
+    assert with_numba.returncode == 0, with_numba.stderr
+    def metrics(folder: str) -> list:
+        cases = json.loads((tmp_path / folder / "results.json").read_text())["cases"]
+        return [(c["controller"], c["disturbance"], c["mean_error_m"], c["max_error_m"]) for c in cases]
+
+    assert [m[:2] for m in metrics("without")] == [m[:2] for m in metrics("with")]
+    for a, b in zip(metrics("without"), metrics("with")):
+        np.testing.assert_allclose(a[2:], b[2:], rtol=1e-12)
+    insist = subprocess.run([sys.executable, "-c", blocked, "--engine", "compiled", *args, str(tmp_path / "x")],
+                            capture_output=True, text=True)
+    assert insist.returncode == 2
+    assert insist.stderr.strip() == ("afc-mujoco: error: the compiled engine needs numba: "
+                                     "pip install 'afc-mujoco[fast]'")

@@ -22,7 +22,14 @@ F = TypeVar("F", bound=Callable[..., object])
 ENGINES = ("auto", "compiled", "numpy")
 ENGINE_VARIABLE = "AFC_MUJOCO_ENGINE"
 
-HAVE_NUMBA = importlib.util.find_spec("numba") is not None  # not imported until a loop is compiled (0.15 s)
+def _numba_installed() -> bool:
+    try:
+        return importlib.util.find_spec("numba") is not None
+    except (ImportError, ValueError):  # a broken install, or numba blocked (sys.modules["numba"] = None)
+        return False
+
+
+HAVE_NUMBA = _numba_installed()  # numba is not imported until a loop is compiled (0.15 s)
 
 LAW_FILES: set[str] = set()  # the source files that define laws: what compiled loops depend on
 _LAWS: list[Callable[..., object]] = []
