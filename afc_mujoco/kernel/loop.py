@@ -65,14 +65,16 @@ def source_of(parts: LoopParts) -> str:
             imports[key] = f"law_{len(imports)}"
         return imports[key]
 
-    control, limited, trace = [], [], []
+    views, control, limited, trace = [], [], [], []
     for g, currents in enumerate(parts.currents):
-        control.append(f"            a, b = groups[{g}, 0], groups[{g}, 1]\n"
-                       f"            command[a:b] = {alias(currents)}(seen_q[a:b], seen_qd[a:b], seen_qdd[a:b], seen_torque[a:b], "
-                       f"ref_q[k], ref_qd[k], ref_qdd[k], *controller_{g})\n")
+        views.append(f"    a, b = groups[{g}, 0], groups[{g}, 1]  # group {g}'s arms: views made once\n"
+                     f"    views_{g} = (seen_q[a:b], seen_qd[a:b], seen_qdd[a:b], seen_torque[a:b])\n"
+                     f"    command_{g} = command[a:b]\n")
+        control.append(f"            command_{g}[:, :] = {alias(currents)}(*views_{g}, ref_q[k], ref_qd[k], ref_qdd[k], "
+                       f"*controller_{g})\n")
         commanded = parts.commanded[g]
         if commanded is not None:
-            limited.append(f"                {alias(commanded)}(command[groups[{g}, 0]:groups[{g}, 1]], *commanded_{g})\n")
+            limited.append(f"                {alias(commanded)}(command_{g}, *commanded_{g})\n")
         exposed = [rows for rows, flag in zip(("estimate_rows", "inertia_rows"), parts.signals[g]) if flag]
         for position, rows in enumerate(exposed):  # signals_g holds the exposed arrays in this order
             trace.append(f"        {rows}[k, groups[{g}, 0]:groups[{g}, 1]] = signals_{g}[{position}]\n")
@@ -106,7 +108,7 @@ def run_steps(k0, k1, phase, any_frozen, state, groups, trace_rows, estimate_row
      sensor_torque, sensordata, sensor_adr, frozen, error, total, total_sq, maximum, count, max_current,
      max_speed, max_error) = state
     seen_q, seen_qd, seen_qdd, seen_torque = seen
-    k = k0
+{"".join(views)}    k = k0
     while k < k1:
         if phase == 0 and k % substeps == 0:
 {measure}{"".join(control)}            if limited:
