@@ -16,6 +16,7 @@ import numpy as np
 from afc_mujoco.arms.model import BatchModel
 from afc_mujoco.kernel.law import law
 from afc_mujoco.kernel.mujoco_c import mj_comPos, mj_comVel, mj_crb, mj_kinematics, mj_rne
+from afc_mujoco.kernel.steps import take
 
 
 class DynamicsModel:
@@ -104,7 +105,7 @@ def inertia_diagonal(dyn: Dynamics, q: np.ndarray) -> np.ndarray:
     """
     _positions(dyn, q)
     mj_crb(dyn.model, dyn.data)
-    dyn.diagonal.reshape(-1)[:] = dyn.mass[dyn.diagonal_adr]
+    take(dyn.mass, dyn.diagonal_adr, dyn.diagonal)
     return dyn.diagonal[dyn.start:dyn.stop]
 
 
@@ -113,7 +114,7 @@ def mass_matrix(dyn: Dynamics, q: np.ndarray) -> np.ndarray:
     """H(q) (n, joints, joints) from `d.M`, both triangles."""
     _positions(dyn, q)
     mj_crb(dyn.model, dyn.data)
-    dyn.blocks.reshape(-1)[:] = dyn.mass[dyn.block_adr.reshape(-1)]
+    take(dyn.mass, dyn.block_adr.reshape(-1), dyn.blocks)
     return dyn.blocks[dyn.start:dyn.stop]
 
 

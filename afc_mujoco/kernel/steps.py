@@ -9,7 +9,30 @@ from __future__ import annotations
 
 import numpy as np
 
-from afc_mujoco.kernel.law import law
+from afc_mujoco.kernel.law import law, primitive
+
+
+def _take_loop(source: np.ndarray, indices: np.ndarray, out: np.ndarray) -> None:
+    flat = out.reshape(-1)
+    for i in range(indices.size):
+        flat[i] = source[indices[i]]
+
+
+@primitive(_take_loop)
+def take(source: np.ndarray, indices: np.ndarray, out: np.ndarray) -> None:
+    """out.flat[i] = source[indices[i]]: a gather into a buffer (numpy: `np.take`; numba: a loop, no allocation)."""
+    np.take(source, indices, out=out.reshape(-1))
+
+
+def _take_rows_loop(source: np.ndarray, rows: np.ndarray, out: np.ndarray) -> None:
+    for i in range(rows.size):
+        out[i] = source[rows[i]]
+
+
+@primitive(_take_rows_loop)
+def take_rows(source: np.ndarray, rows: np.ndarray, out: np.ndarray) -> None:
+    """out[i] = source[rows[i]] for 2-D arrays (numpy: `np.take` on axis 0; numba: a loop, no allocation)."""
+    np.take(source, rows, axis=0, out=out)
 
 
 @law

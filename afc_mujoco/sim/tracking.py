@@ -10,6 +10,7 @@ import numpy as np
 from afc_mujoco.arms.kinematics import TwoLinkKinematics
 from afc_mujoco.kernel.law import law
 from afc_mujoco.kernel.mujoco_c import mj_kinematics
+from afc_mujoco.kernel.steps import take_rows
 from afc_mujoco.sim.metrics import ErrorAccumulator
 
 
@@ -132,7 +133,7 @@ def site_track_error(q: np.ndarray, desired: np.ndarray, out: np.ndarray, model:
                      site_xpos: np.ndarray, tip_sites: np.ndarray, offset: np.ndarray) -> np.ndarray:
     """|p_desired − p| (n,) into out, p the tip sites as `mj_kinematics` places them at the batch's state."""
     mj_kinematics(model, data)
-    offset[:, :] = site_xpos[tip_sites]
+    take_rows(site_xpos, tip_sites, offset)
     np.subtract(offset, desired, offset)
     np.multiply(offset, offset, offset)
     np.add(offset[:, 0], offset[:, 1], out)  # in the order np.add.reduce sums three numbers
