@@ -43,7 +43,7 @@ from afc_mujoco.arms.arm import SHIPPED_ARMS, Arm, load_arm
 from afc_mujoco.arms.reference import closed_form_for
 from afc_mujoco.controllers import AFCGains, PDGains
 from afc_mujoco.disturbances import DisturbanceSet
-from afc_mujoco.kernel.law import HAVE_NUMBA
+from afc_mujoco.kernel.law import ENGINE_VARIABLE, HAVE_NUMBA
 from afc_mujoco.paper.table import PAPER_DISTURBANCES
 from afc_mujoco.sim.scenario import Scenario, SimulationSettings
 from afc_mujoco.sim.simulation import BatchRun
@@ -178,24 +178,34 @@ def _bare_batch(batch: Batch) -> int:
     return batch.arm_steps
 
 
-def sweep_vs_ceiling(workers: int, duration_s: float, repeats: int) -> dict[str, float]:
+def sweep_vs_ceiling(workers: int, duration_s: float, repeats: int) -> dict[str, object]:
+    """The sweep end to end on each engine (its workers inherit AFC_MUJOCO_ENGINE) and the bare ceiling."""
     params = [*SWEEP_PARAMS, f"duration_s={duration_s}"]
     spec = build_spec(params=params)
     scenarios = scenarios_of(spec.points())
     batches = plan_batches(scenarios, batch_size=DEFAULT_BATCH_SIZE, workers=workers)
     arm_steps = sum(b.arm_steps for b in batches)
-    sweep_walls, bare_walls = [], []
+    sweep_walls: dict[str, list[float]] = {engine: [] for engine in ENGINES}
+    bare_walls: list[float] = []
+    asked = os.environ.get(ENGINE_VARIABLE)
     for _ in range(repeats):  # interleaved: a burst of other load hits both sides alike
-        with tempfile.TemporaryDirectory() as folder:
-            start = time.perf_counter()
-            outcome = run_sweep(spec, Path(folder) / "sweep", executor=LocalExecutor(workers), draw=False)
-            sweep_walls.append(time.perf_counter() - start)
+        for engine in ENGINES:
+            os.environ[ENGINE_VARIABLE] = engine
+            with tempfile.TemporaryDirectory() as folder:
+                start = time.perf_counter()
+                outcome = run_sweep(spec, Path(folder) / "sweep", executor=LocalExecutor(workers), draw=False)
+                sweep_walls[engine].append(time.perf_counter() - start)
         start = time.perf_counter()
         with multiprocessing.get_context("spawn").Pool(min(workers, len(batches))) as pool:
             pool.map(_bare_batch, largest_first(batches), chunksize=1)
         bare_walls.append(time.perf_counter() - start)
-    sweep_wall, bare_wall = min(sweep_walls), min(bare_walls)
-    result = {
+    if asked is None:
+        os.environ.pop(ENGINE_VARIABLE, None)
+    else:
+        os.environ[ENGINE_VARIABLE] = asked
+    best = {engine: min(t) for engine, t in sweep_walls.items()}
+    bare_wall = min(bare_walls)
+    result: dict[str, object] = {
         "scenarios": len(scenarios),
         "duration_s": duration_s,
         "batches": len(batches),
@@ -203,19 +213,20 @@ def sweep_vs_ceiling(workers: int, duration_s: float, repeats: int) -> dict[str,
         "workers": workers,
         "arm_steps": arm_steps,
         "stable": outcome.scenarios_stable,
-        "sweep_wall_s": sweep_wall,
-        "sweep_arm_steps_per_s": arm_steps / sweep_wall,
+        "sweep_wall_s": best,
+        "sweep_arm_steps_per_s": {engine: arm_steps / wall for engine, wall in best.items()},
         "bare_wall_s": bare_wall,
         "bare_arm_steps_per_s": arm_steps / bare_wall,
-        "sweep_over_bare": bare_wall / sweep_wall,
-        "spread_sweep_wall_s": [min(sweep_walls), max(sweep_walls)],
+        "sweep_over_bare": {engine: bare_wall / wall for engine, wall in best.items()},
+        "scenario_seconds_per_s_per_core": {engine: len(scenarios) * duration_s / wall / workers
+                                            for engine, wall in best.items()},
+        "spread_sweep_wall_s": {engine: [min(t), max(t)] for engine, t in sweep_walls.items()},
         "spread_bare_wall_s": [min(bare_walls), max(bare_walls)],
-        "command": "afc-mujoco sweep " + " ".join(f"-p {p}" for p in params),
+        "command": "afc-mujoco [--engine E] sweep " + " ".join(f"-p {p}" for p in params),
     }
     print(f"  {len(scenarios)} scenarios x {duration_s:g} s in {len(batches)} batches on {workers} workers: "
-          f"sweep {sweep_wall:.1f} s ({result['sweep_arm_steps_per_s'] / 1e6:.2f} M arm-steps/s), "
-          f"bare {bare_wall:.1f} s ({result['bare_arm_steps_per_s'] / 1e6:.2f} M arm-steps/s), "
-          f"sweep/bare {result['sweep_over_bare']:.2f}", flush=True)
+          + ", ".join(f"{engine} {wall:.1f} s (sweep/bare {bare_wall / wall:.2f})" for engine, wall in best.items())
+          + f"; bare {bare_wall:.1f} s ({arm_steps / bare_wall / 1e6:.2f} M arm-steps/s)", flush=True)
     return result
 
 
@@ -240,8 +251,8 @@ def main() -> None:
     goals = {f"{row['controller']} on {row['arm']} at {row['arms']} arms: {best}/bare >= {GOAL_RATIO}":
              row["over_bare"][best] >= GOAL_RATIO for row in rows}  # type: ignore[index]
     if sweep is not None:
-        goals[f"1,000 x {sweep['duration_s']:g} s sweep within 1.1x of bare stepping"] = \
-            sweep["sweep_over_bare"] >= GOAL_SWEEP_RATIO
+        goals[f"1,000 x {sweep['duration_s']:g} s sweep within 1.1x of bare stepping ({best})"] = \
+            sweep["sweep_over_bare"][best] >= GOAL_SWEEP_RATIO  # type: ignore[index]
     for text, met in goals.items():
         print(f"{'MET ' if met else 'MISS'}  {text}")
     result = {
