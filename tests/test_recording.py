@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
 import threading
@@ -21,6 +22,7 @@ from rerun.chunk import RrdReader
 from typer.testing import CliRunner
 
 from afc_mujoco.arms.model import ArmVariant, build_batch
+from afc_mujoco.cli import entry
 from afc_mujoco.cli.app import app, main
 from afc_mujoco.controllers import AFCGains, PDGains
 from afc_mujoco.controllers.dynamics import DynamicsModel
@@ -33,6 +35,7 @@ from afc_mujoco.recording import (
     entities,
     layout,
     plane,
+    process,
     read_recording,
     reader,
     stream,
@@ -569,14 +572,14 @@ def test_interrupted_streamed_recording_leaves_no_file_and_no_process(tmp_path) 
 
     with pytest.raises(KeyboardInterrupt):
         with stream.StreamedRecording(final, SCENARIOS, command="test") as streamed:
-            process = streamed._process.popen
+            popen = streamed._process.popen
             simulate(SCENARIOS, on_block=interrupted, block_steps=100)
     partial = [n for n in seen[0] if n != RECORDING_FILE]
     assert len(partial) == 1 and partial[0].startswith(f".{RECORDING_FILE}.") and partial[0].endswith(".partial")
     assert sorted(p.name for p in tmp_path.iterdir()) == [RECORDING_FILE]
     assert final.read_bytes() == b"RRF2 the previous run"  # the old file, untouched
-    assert process.poll() is not None  # stopped and reaped, not kept for another recording
-    assert all(p.popen is not process for p in stream._RecordingProcess.idle)
+    assert popen.poll() is not None  # stopped and reaped, not kept for another recording
+    assert all(p.popen is not popen for p in process.RecordingProcess.idle)
 
 
 def test_a_recording_process_that_dies_is_a_one_line_error(tmp_path) -> None:
@@ -596,13 +599,13 @@ def test_a_recording_process_whose_parent_is_gone_removes_its_file_and_exits(tmp
     scenarios = SCENARIOS[:1]
     streamed = stream.StreamedRecording(tmp_path / RECORDING_FILE, scenarios, command="test",
                                            keep_process=False)
-    temporary, process = streamed.temporary, streamed._process.popen
+    temporary, popen = streamed.temporary, streamed._process.popen
     try:
         simulate(scenarios, on_block=streamed.add)  # rows, and no end
         streamed._outbox.put(None)
         streamed._sender.join()
-        process.stdin.close()  # what the process sees when this one dies
-        assert process.wait(timeout=60) == 0
+        popen.stdin.close()  # what the process sees when this one dies
+        assert popen.wait(timeout=60) == 0
         assert not temporary.exists()
     finally:
         streamed.close()
@@ -617,12 +620,52 @@ def test_a_finished_recording_leaves_its_process_to_the_next(tmp_path) -> None:
             pids.append(streamed._process.popen.pid)
             streamed.finish(simulate(scenarios, on_block=streamed.add))
     assert pids[0] == pids[1]
-    (idle,) = stream._RecordingProcess.idle
-    stream._stop_idle_processes()  # what happens when this process exits
-    assert idle.popen.poll() == 0 and stream._RecordingProcess.idle == []
+    (idle,) = process.RecordingProcess.idle
+    process.stop_idle_processes()  # what happens when this process exits
+    assert idle.popen.poll() == 0 and process.RecordingProcess.idle == []
     for name in ("a.rrd", "b.rrd"):
         assert read_recording(tmp_path / name).time_range_s == (0.0, pytest.approx(DURATION_S))
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.rrd", "b.rrd"]
+
+
+def test_a_process_started_early_is_the_first_recordings_and_one_never_used_is_killed_at_exit(tmp_path) -> None:
+    scenarios = SCENARIOS[:1]
+    process.RecordingProcess.start_early()
+    (early,) = process.RecordingProcess.idle
+    with stream.StreamedRecording(tmp_path / RECORDING_FILE, scenarios, command="test", keep_process=False) as streamed:
+        assert streamed._process is early and process.RecordingProcess.idle == []
+        streamed.finish(simulate(scenarios, on_block=streamed.add))
+    assert early.popen.poll() == 0
+    assert read_recording(tmp_path / RECORDING_FILE).time_range_s == (0.0, pytest.approx(DURATION_S))
+    process.RecordingProcess.start_early()
+    (unused,) = process.RecordingProcess.idle
+    started = time.monotonic()
+    process.stop_idle_processes()  # what happens when the command fails before it records
+    assert unused.popen.poll() == -signal.SIGKILL and time.monotonic() - started < 1.0  # not waited for
+
+
+@pytest.mark.parametrize(("argv", "records"), [
+    (["bench"], True), (["--engine", "numpy", "run", "--duration", "1"], True), (["--engine=compiled", "bench"], True),
+    (["bench", "--no-record"], False), (["run", "--help"], False), (["report", "bench"], False),
+    (["--engine", "bench"], False), (["--version"], False), ([], False)])
+def test_the_command_line_starts_a_recording_process_for_bench_and_run_when_they_record(argv, records) -> None:
+    assert entry.records(argv) == records
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
+def test_ctrl_c_to_a_recording_command_is_exit_130_and_leaves_no_process_and_no_file(tmp_path) -> None:
+    for delay in (0.1, 0.5, 1.5):  # the command line loading, the recording process importing, the run (3 s)
+        out = tmp_path / f"out-{delay}"
+        command = [sys.executable, "-m", "afc_mujoco", "--engine", "numpy", "run", "--duration", "60", "--out", str(out)]
+        run = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               start_new_session=True)
+        time.sleep(delay)
+        os.killpg(run.pid, signal.SIGINT)  # as a terminal's Ctrl-C: to the command and its recording process
+        _, err = run.communicate(timeout=60)
+        assert run.returncode == 130 and err == "afc-mujoco: aborted\n", (delay, err)
+        assert not out.exists() or list(out.iterdir()) == []
+        left = [p for p in Path("/proc").iterdir() if p.name.isdigit() and _session(p) == str(run.pid)]
+        assert left == [], delay
 
 
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
@@ -631,12 +674,19 @@ def test_commands_leave_no_recording_process_behind(bench_dir: Path) -> None:
     children = [p for p in Path("/proc").iterdir() if p.name.isdigit() and (p / "stat").exists()
                 and _parent_pid(p) == me]
     assert not [p for p in children if b"_serve" in _cmdline(p)]
-    assert stream._RecordingProcess.idle == []
+    assert process.RecordingProcess.idle == []
 
 
 def _parent_pid(proc: Path) -> str:
     try:
         return (proc / "stat").read_text().rsplit(")", 1)[1].split()[1]
+    except OSError:
+        return ""
+
+
+def _session(proc: Path) -> str:
+    try:
+        return (proc / "stat").read_text().rsplit(")", 1)[1].split()[4]
     except OSError:
         return ""
 
@@ -649,9 +699,11 @@ def _cmdline(proc: Path) -> bytes:
 
 
 def test_recording_imports_rerun_only_in_the_recording_process(tmp_path: Path) -> None:
-    command = [sys.executable, "-X", "importtime", "-m", "afc_mujoco", "bench", "--duration", "0.01",
-               "--out", str(tmp_path)]
+    at_exit = ("import atexit, json, runpy, sys; atexit.register(lambda: print(json.dumps(list(sys.modules)), "
+               "file=sys.stderr)); "
+               "sys.argv[0] = 'afc-mujoco'; runpy.run_module('afc_mujoco', run_name='__main__')")
+    command = [sys.executable, "-c", at_exit, "bench", "--duration", "0.01", "--out", str(tmp_path)]
     done = subprocess.run(command, capture_output=True, text=True, check=True)
     assert read_recording(tmp_path / RECORDING_FILE).time_range_s == (0.0, pytest.approx(0.01))
-    imported = [line.rsplit("|", 1)[-1].strip() for line in done.stderr.splitlines() if "|" in line]
+    imported = json.loads(done.stderr.splitlines()[-1])  # the modules of the command's process when it ends
     assert "rerun" not in imported and "afc_mujoco.recording.stream" in imported

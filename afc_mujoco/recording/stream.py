@@ -5,14 +5,10 @@ See `StreamedRecording`.
 
 from __future__ import annotations
 
-import atexit
 import os
 import pickle
 import queue
-import signal
-import subprocess
 import sys
-import tempfile
 import threading
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -20,6 +16,7 @@ from typing import Any
 
 from afc_mujoco.recording.entities import APPLICATION_ID
 from afc_mujoco.recording.plane import hand_reference
+from afc_mujoco.recording.process import RecordingProcess
 from afc_mujoco.recording.writer import (
     BLOCK_ARRAYS,
     INCOMPLETE,
@@ -38,6 +35,9 @@ from afc_mujoco.sim.traces import TraceBlock
 
 # --- writing while the simulation runs -------------------------------------------------------------
 
+HANDOVER_WAIT_S = 0.01  # [s] at most, for an idle sending thread to take a block
+
+
 class StreamedRecording:
     """A recording written by a second process while the simulation runs, block after block.
 
@@ -46,8 +46,9 @@ class StreamedRecording:
             recording.finish(results)
             ...  # write what depends on the recording being complete
 
-    The recording process starts here, so that it imports rerun while this one simulates (it is
-    handed the scenarios' joint reference, not to integrate it again). `add`
+    The recording process starts here (unless one was started early, `RecordingProcess.start_early`),
+    so that it imports rerun while this one simulates (it is handed the scenarios' joint reference,
+    not to integrate it again). `add`
     hands it each TraceBlock (pickled here, sent by a thread, so the simulation never waits on
     the pipe); it logs the blocks as whole columns on the other core, joining those that queued
     up, so that when the run ends only the last block, each case's info and static path, and
@@ -68,12 +69,14 @@ class StreamedRecording:
         self.keep_process = keep_process
         self.temporary = create_temporary(path, "recording")
         self._outbox: queue.SimpleQueue[bytes | None] = queue.SimpleQueue()
+        self._waiting = False  # whether the sending thread waits for a message (then `_taken` tells it took one)
+        self._taken = threading.Event()
         self._committed = self._closed = False
         measured = any(not s.sensors.ideal for s in scenarios)
         self._arrays = tuple(n for n in BLOCK_ARRAYS if measured or n not in SENSED.values())
         self._sender: threading.Thread | None = None
         try:
-            self._process = _RecordingProcess.take()
+            self._process = RecordingProcess.take()
         except BaseException as error:
             self.temporary.unlink(missing_ok=True)
             if isinstance(error, OSError):
@@ -90,10 +93,17 @@ class StreamedRecording:
             raise
 
     def add(self, block: TraceBlock) -> None:
-        """`simulate`'s on_block: hand the block's rows to the recording process (copied now)."""
+        """`simulate`'s on_block: hand the block's rows to the recording process (copied now).
+
+        If the sending thread is idle, wait until it has the block (tens of µs): the compiled loop
+        keeps the GIL until the next block, and the thread could only start sending then."""
+        idle = self._waiting
+        self._taken.clear()
         self._put(("rows", {"start": block.start, "scenarios": block.scenarios,
                             "diverged_at_s": block.diverged_at_s,
                             **{name: getattr(block, name) for name in self._arrays}}))
+        if idle:
+            self._taken.wait(HANDOVER_WAIT_S)
 
     def finish(self, results: Sequence[ScenarioResult],
                record: Callable[[ScenarioResult], dict[str, Any]] = case_record) -> Path:
@@ -138,83 +148,17 @@ class StreamedRecording:
         pipe = self._process.popen.stdin
         assert pipe is not None
         try:
-            while (data := self._outbox.get()) is not None:
-                pipe.write(data)
+            while True:
+                self._waiting = True
+                data = self._outbox.get()
+                self._waiting = False
+                self._taken.set()
+                if data is None:
+                    break
+                pipe.write(data)  # the GIL is released while the pipe takes it: the simulation goes on
                 pipe.flush()
         except OSError:  # the process ended: finish() reports why
             pass
-
-
-class _RecordingProcess:
-    """A recording process (`_serve`), and the file its stderr goes to, for the error messages."""
-
-    idle: list[_RecordingProcess] = []  # at most one, waiting for its next recording
-
-    def __init__(self) -> None:
-        self.stderr = tempfile.TemporaryFile()
-        try:
-            self.popen = subprocess.Popen(
-                [sys.executable, "-c", _SERVE], stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self.stderr,
-                env={**os.environ, "MUJOCO_GL": "disable"})  # it never renders: skip importing OpenGL
-        except BaseException:
-            self.stderr.close()
-            raise
-
-    @classmethod
-    def take(cls) -> _RecordingProcess:
-        """An idle process of an earlier recording if one is still there, or a new one."""
-        while cls.idle:
-            process = cls.idle.pop()
-            if process.popen.poll() is None:
-                return process
-            process.stop(kill=True)
-        return cls()
-
-    def park(self) -> None:
-        """Keep this process, whose recording finished, for the next one (or stop it if one is kept)."""
-        if self.popen.poll() is None and not self.idle:
-            self.idle.append(self)
-        else:
-            self.stop(kill=False)
-
-    def reply(self) -> tuple[str, Any]:
-        """The process's reply to a recording's end: ("ok", None) or ("error", one line)."""
-        try:  # the reply, not the end of the output: the process may still be exiting
-            kind, message = pickle.load(self.popen.stdout)  # type: ignore[arg-type]
-            return kind, message
-        except Exception:  # no reply: the process ended early
-            code = self.popen.wait()
-            self.stderr.seek(0)
-            lines = [line.strip() for line in self.stderr.read().decode(errors="replace").splitlines()]
-            last = next((line for line in reversed(lines) if line), None)
-            return "error", f"the recording process ended with exit code {code}" + (f": {last}" if last else "")
-
-    def stop(self, *, kill: bool) -> None:
-        """End the process (killed, or told by the end of its input) and reap it."""
-        if kill and self.popen.poll() is None:
-            self.popen.kill()
-        for pipe in (self.popen.stdin, self.popen.stdout):
-            try:
-                if pipe:
-                    pipe.close()
-            except OSError:
-                pass
-        try:
-            self.popen.wait(timeout=None if kill else 10.0)
-        except subprocess.TimeoutExpired:
-            self.popen.kill()
-            self.popen.wait()
-        self.stderr.close()
-
-
-@atexit.register
-def _stop_idle_processes() -> None:
-    while _RecordingProcess.idle:
-        _RecordingProcess.idle.pop().stop(kill=False)
-
-
-_SERVE = (f"import sys; sys.path.insert(0, {str(Path(__file__).resolve().parents[2])!r}); "
-          "from afc_mujoco.recording.stream import _serve; _serve()")
 
 
 def _serve() -> None:
@@ -226,12 +170,13 @@ def _serve() -> None:
     When the input ends in the middle of a recording (the parent is gone), it removes the
     temporary file and replies nothing.
     """
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle: it stops this process
     _off_the_parents_core()  # before any thread starts, so that they all inherit it
     reply = os.fdopen(os.dup(sys.stdout.fileno()), "wb")
     os.dup2(sys.stderr.fileno(), sys.stdout.fileno())  # stray output must not mix with the replies
     inbox: queue.SimpleQueue[tuple[str, Any] | None] = queue.SimpleQueue()
     threading.Thread(target=_receive, args=(sys.stdin.buffer, inbox), daemon=True).start()
+    import rerun  # noqa: F401  # now, not once the first header is here: a process started early has time for it
+
     while (message := inbox.get()) is not None:
         kind, header = message
         if kind != "start":
@@ -297,9 +242,14 @@ def _write_stream(header: dict[str, Any], inbox: queue.SimpleQueue) -> tuple[str
     log.start(header["command"], header["versions"])
     rows = scenarios[0].simulation.n_steps + 1  # state rows of the whole run
     pending: list[dict[str, Any]] = []
-    laid_out = False  # the layout waits for a moment with no rows to log: rows first
+    laid_out = False  # the layout, at the first moment with no rows waiting (before them, if they are late)
     with open(header["temporary"], "rb") as written:
-        while (message := inbox.get()) is not None:
+        while True:
+            if not laid_out and inbox.empty():
+                log.layout()
+                laid_out = True
+            if (message := inbox.get()) is None:
+                return None
             kind, payload = message
             if kind == "rows":
                 pending.append(payload)
@@ -307,15 +257,15 @@ def _write_stream(header: dict[str, Any], inbox: queue.SimpleQueue) -> tuple[str
                     continue  # a backlog (say, while rerun was imported): one pass for all of it
                 # Each pass costs a call per entity: join blocks until they are as many rows as are
                 # still to come (a few passes in all), so that the last pass before the end is done
-                # long before it, and the end is left with only the last block.
+                # long before it, and the end is left with only the last block. The first block goes
+                # at once: its pass also pays each entity's first costs (its style), while there is time.
                 received = payload["start"] + len(payload["time_s"])
-                if received - pending[0]["start"] < rows - received:
+                if pending[0]["start"] > 0 and received - pending[0]["start"] < rows - received:
                     continue
                 log.rows(TraceRows.of_blocks(pending, scenarios))
                 pending = []
-                if not laid_out and inbox.empty():
-                    log.layout()
-                    laid_out = True
+                if received == rows:
+                    continue  # the last rows: the end follows at once, and the disconnect flushes
                 if not watch.call(rec.flush):
                     return "error", INCOMPLETE
                 _write_back(written.fileno())
@@ -329,7 +279,6 @@ def _write_stream(header: dict[str, Any], inbox: queue.SimpleQueue) -> tuple[str
                 if not watch.call(rec.disconnect) or not ends_with_footer(written.fileno()):
                     return "error", INCOMPLETE
                 return "ok", None
-    return None
 
 
 def _write_back(fd: int) -> None:
