@@ -100,7 +100,7 @@ from afc_mujoco.kernel.steps import (add_errors, drive, read_sensors, state_with
 from afc_mujoco.sensors.chain import measure, needs_noise
 {header}
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def run_steps(k0, k1, phase, any_frozen, state, groups, trace_rows, estimate_rows, inertia_rows, track_arguments,
               seen, chain_arguments, noise_state, measurement_rows, {arguments or "_"}):
     (model, data, q, qd, ctrl, command, qdd_m, torque_m, last_qd, last_q, ref_q, ref_qd, ref_qdd, ref_end_point,

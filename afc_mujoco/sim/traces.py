@@ -87,6 +87,8 @@ class TraceRecorder:
         self.true_qdd = np.full((n_steps, n, nj), np.nan)  # and the truth of the same instants
         self.true_torque = np.full((n_steps, n, nj), np.nan)
         self.has_chain = False
+        self.rows = (self.current, self.torque, self.q, self.qd, self.error)  # what `write_trace` fills
+        self.measurement_rows = (self.seen_qdd, self.seen_torque, self.true_qdd, self.true_torque)  # and `write_measurement`
         self.has_signals = np.zeros(n, dtype=bool)
         for arms, controller in controllers:
             self.has_signals[arms] = bool(controller.signals_exposed)
@@ -99,20 +101,10 @@ class TraceRecorder:
         """Step k's inputs and the state it reached (k+1). The sensor read during step k is what it applied."""
         write_trace(k, current, torque_measured, q, qd, error, *self.rows)
 
-    @property
-    def rows(self) -> tuple[np.ndarray, ...]:
-        """The arrays `write_trace` fills: current, torque, q, qd, error."""
-        return self.current, self.torque, self.q, self.qd, self.error
-
     def measurement(self, k: int, chain: SensorChain) -> None:
         """What the controllers saw at step k through the chain (held between instants), and the truth."""
         write_measurement(k, chain.qdd, chain.torque, chain.true_qdd, chain.true_torque, *self.measurement_rows)
         self.has_chain = True
-
-    @property
-    def measurement_rows(self) -> tuple[np.ndarray, ...]:
-        """The arrays `write_measurement` fills: what was seen (acceleration, torque), then the truth."""
-        return self.seen_qdd, self.seen_torque, self.true_qdd, self.true_torque
 
     def signals(self, k: int, arms: slice, controller: Controller) -> None:
         """The signals the controller exposes after its call at step k."""
