@@ -39,7 +39,7 @@ from pathlib import Path
 
 import mujoco
 
-from afc_mujoco.arms.arm import SHIPPED_ARMS, Arm, load_arm
+from afc_mujoco.arms.arm import DEFAULT_ARM, SHIPPED_ARMS, Arm, load_arm
 from afc_mujoco.arms.reference import closed_form_for
 from afc_mujoco.controllers import AFCGains, PDGains
 from afc_mujoco.disturbances import DisturbanceSet
@@ -146,9 +146,11 @@ def per_batch(sizes: list[int], repeats: int, quick: bool, arm: Arm, controller:
             for engine in ENGINES:
                 run = BatchRun(batch_scenarios(n, n_steps, arm, controller), engine=engine)
                 start = time.perf_counter()
-                run.run()
+                results = run.run()
                 times[engine].append(time.perf_counter() - start)
                 assert run.engine_used == engine
+                if not all(r.stable for r in results):  # a batch whose arms stop early would time nothing
+                    raise SystemExit(f"{controller} on {arm.name} at {n} arms: not every scenario is stable")
             times["bare"].append(bare_step_time(run))
             if HAVE_NUMBA:
                 bare_compiled, share = compiled_ceilings(run, controller)
@@ -241,7 +243,8 @@ def main() -> None:
     args = parser.parse_args()
 
     print(f"one batch, one process (closed loop on {', '.join(ENGINES)} vs bare mj_step of the same batch):")
-    rows = [row for name in args.arms.split(",") for controller in ("afc", "pd")
+    # PD with the paper's gains holds only the paper's arm (README: the gains do not carry over)
+    rows = [row for name in args.arms.split(",") for controller in (("afc", "pd") if name == DEFAULT_ARM else ("afc",))
             for row in per_batch([1, 16, 256], args.repeats, args.quick, load_arm(name), controller)]
     sweep = None
     if not args.no_sweep:
