@@ -24,7 +24,13 @@ from afc_mujoco.controllers.base import (
     model_param,
 )
 from afc_mujoco.controllers.dynamics import Dynamics, inertia_diagonal
-from afc_mujoco.controllers.outer_loop import OuterLoopController, kd_param, kp_param, reference_acceleration
+from afc_mujoco.controllers.outer_loop import (
+    OuterLoop,
+    OuterLoopController,
+    kd_param,
+    kp_param,
+    outer_loop_acceleration,
+)
 from afc_mujoco.kernel.law import law
 from afc_mujoco.parameters import Parameters, param
 
@@ -69,14 +75,13 @@ def afc_current(qdd_ref: np.ndarray, qdd: np.ndarray, torque: np.ndarray, diag_h
 
 @law
 def afc_currents(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, torque: np.ndarray, q_ref: np.ndarray,
-                 qd_ref: np.ndarray, qdd_ref: np.ndarray, kp: np.ndarray, kd: np.ndarray, feedforward: np.ndarray,
-                 use_feedforward: bool, qdd_ref_out: np.ndarray, scratch: np.ndarray, dynamics: Dynamics,
+                 qd_ref: np.ndarray, qdd_ref: np.ndarray, outer: OuterLoop, dynamics: Dynamics,
                  c: np.ndarray, kc: np.ndarray, kt: np.ndarray, inertia: np.ndarray, estimate: np.ndarray,
                  current: np.ndarray) -> np.ndarray:
     """AFC's currents (n, joints) [A] at one instant: the outer loop, IN = c·diag(H(q)), then `afc_current`."""
-    reference_acceleration(q, qd, q_ref, qd_ref, qdd_ref, kp, kd, feedforward, use_feedforward, qdd_ref_out, scratch)
+    qdd_ref_out = outer_loop_acceleration(q, qd, q_ref, qd_ref, qdd_ref, outer)
     return afc_current(qdd_ref_out, qdd, torque, inertia_diagonal(dynamics, q), c, kc, kt, inertia, estimate,
-                       current, scratch)
+                       current, outer.scratch)
 
 
 @CONTROLLERS.register
@@ -93,5 +98,5 @@ class AFCController(OuterLoopController):
         super().__init__(params, context)
         self.c, self.kc = self.per_joint("c"), self.per_joint("kc")
         self.form = CompiledForm(afc_currents, (
-            *self.outer_loop, self.dynamics.handle, self.c, self.kc, self.kt, self.signals["inertia_estimate_kgm2"],
+            self.outer_loop, self.dynamics.handle, self.c, self.kc, self.kt, self.signals["inertia_estimate_kgm2"],
             self.signals["disturbance_estimate_nm"], self.current))

@@ -25,7 +25,13 @@ from afc_mujoco.controllers.base import (
     model_param,
 )
 from afc_mujoco.controllers.dynamics import Dynamics, inverse_dynamics
-from afc_mujoco.controllers.outer_loop import OuterLoopController, kd_param, kp_param, reference_acceleration
+from afc_mujoco.controllers.outer_loop import (
+    OuterLoop,
+    OuterLoopController,
+    kd_param,
+    kp_param,
+    outer_loop_acceleration,
+)
 from afc_mujoco.kernel.law import law
 from afc_mujoco.parameters import Parameters
 
@@ -52,15 +58,14 @@ class CTCController(OuterLoopController):
 
     def __init__(self, params: Sequence[CTCGains], context: ControllerContext) -> None:
         super().__init__(params, context)
-        self.form = CompiledForm(ctc_currents, (*self.outer_loop, self.dynamics.handle, self.kt, self.current))
+        self.form = CompiledForm(ctc_currents, (self.outer_loop, self.dynamics.handle, self.kt, self.current))
 
 
 @law
 def ctc_currents(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, torque: np.ndarray, q_ref: np.ndarray,
-                 qd_ref: np.ndarray, qdd_ref: np.ndarray, kp: np.ndarray, kd: np.ndarray, feedforward: np.ndarray,
-                 use_feedforward: bool, qdd_ref_out: np.ndarray, scratch: np.ndarray, dynamics: Dynamics,
+                 qd_ref: np.ndarray, qdd_ref: np.ndarray, outer: OuterLoop, dynamics: Dynamics,
                  kt: np.ndarray, current: np.ndarray) -> np.ndarray:
     """I = inverse dynamics(q, q̇, θ̈ref) / Kt (n, joints) [A]."""
-    reference_acceleration(q, qd, q_ref, qd_ref, qdd_ref, kp, kd, feedforward, use_feedforward, qdd_ref_out, scratch)
+    qdd_ref_out = outer_loop_acceleration(q, qd, q_ref, qd_ref, qdd_ref, outer)
     np.divide(inverse_dynamics(dynamics, q, qd, qdd_ref_out), kt, current)
     return current

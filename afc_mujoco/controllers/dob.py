@@ -28,11 +28,12 @@ from afc_mujoco.controllers.base import (
 )
 from afc_mujoco.controllers.dynamics import Dynamics, inertia_diagonal
 from afc_mujoco.controllers.outer_loop import (
+    OuterLoop,
     OuterLoopController,
     applied_torque,
     kd_param,
     kp_param,
-    reference_acceleration,
+    outer_loop_acceleration,
 )
 from afc_mujoco.kernel.law import law
 from afc_mujoco.parameters import Parameters, param
@@ -88,20 +89,19 @@ class DOBController(OuterLoopController):
         self.torque = np.zeros_like(self.kp)  # τ_{k−1}
         self.signals["disturbance_estimate_nm"][...] = 0.0  # d̂_0
         self.form = CompiledForm(
-            dob_currents, (*self.outer_loop, self.dynamics.handle, self.c, self.alpha, self.kt, self.torque,
+            dob_currents, (self.outer_loop, self.dynamics.handle, self.c, self.alpha, self.kt, self.torque,
                            self.signals["inertia_estimate_kgm2"], self.signals["disturbance_estimate_nm"], self.current),
             applied_torque, (self.current, self.kt, self.torque))
 
 
 @law
 def dob_currents(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, measured_torque: np.ndarray, q_ref: np.ndarray,
-                 qd_ref: np.ndarray, qdd_ref: np.ndarray, kp: np.ndarray, kd: np.ndarray, feedforward: np.ndarray,
-                 use_feedforward: bool, qdd_ref_out: np.ndarray, scratch: np.ndarray, dynamics: Dynamics,
+                 qd_ref: np.ndarray, qdd_ref: np.ndarray, outer: OuterLoop, dynamics: Dynamics,
                  c: np.ndarray, alpha: np.ndarray, kt: np.ndarray, torque: np.ndarray, inertia: np.ndarray,
                  estimate: np.ndarray, current: np.ndarray) -> np.ndarray:
     """I = τ_k / Kt (n, joints) [A]; M̄ into inertia and d̂ into estimate. The torque sensor is not used."""
-    reference_acceleration(q, qd, q_ref, qd_ref, qdd_ref, kp, kd, feedforward, use_feedforward, qdd_ref_out, scratch)
-    dob_torque(qdd_ref_out, qdd, inertia_diagonal(dynamics, q), c, alpha, torque, inertia, estimate, scratch)
+    qdd_ref_out = outer_loop_acceleration(q, qd, q_ref, qd_ref, qdd_ref, outer)
+    dob_torque(qdd_ref_out, qdd, inertia_diagonal(dynamics, q), c, alpha, torque, inertia, estimate, outer.scratch)
     np.divide(torque, kt, current)
     return current
 

@@ -8,7 +8,7 @@ that they differ only in how they turn θ̈ref into a torque.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import ClassVar
+from typing import ClassVar, NamedTuple
 
 import numpy as np
 
@@ -57,11 +57,31 @@ def applied_torque(current: np.ndarray, asked: np.ndarray, kt: np.ndarray, torqu
     torque[:, :] = np.where(current != asked, current * kt, torque)
 
 
+class OuterLoop(NamedTuple):
+    """The outer loop's arrays for the laws, each (n, joints): gains, feed-forward (used if use_feedforward),
+    and the buffers of θ̈ref (qdd_ref) and a scratch."""
+
+    kp: np.ndarray
+    kd: np.ndarray
+    feedforward: np.ndarray
+    use_feedforward: bool
+    qdd_ref: np.ndarray
+    scratch: np.ndarray
+
+
+@law
+def outer_loop_acceleration(q: np.ndarray, qd: np.ndarray, q_ref: np.ndarray, qd_ref: np.ndarray,
+                            qdd_ref: np.ndarray, loop: OuterLoop) -> np.ndarray:
+    """θ̈ref (n, joints) [rad/s^2] into loop.qdd_ref (see `reference_acceleration`)."""
+    return reference_acceleration(q, qd, q_ref, qd_ref, qdd_ref, loop.kp, loop.kd, loop.feedforward,
+                                  loop.use_feedforward, loop.qdd_ref, loop.scratch)
+
+
 class OuterLoopController(LawController):
     """Base of the controllers on this outer loop (AFC, CTC, TDC, DOB): per-arm Kp, Kd (and
     feed-forward, always on where `always_feedforward`), the assumed Kt, the dynamics model the
     parameters' `model` names, and the buffers of θ̈ref and the current, each (n, joints).
-    `outer_loop` is the arguments of `reference_acceleration` after the reference, for the laws."""
+    `outer_loop` holds them for the laws (`OuterLoop`)."""
 
     always_feedforward: ClassVar[bool] = False
 
@@ -76,4 +96,4 @@ class OuterLoopController(LawController):
         self.kt = context.kt
         self.dynamics = context.dynamics(params[0].model)  # type: ignore[attr-defined]
         self.qdd_ref, self.scratch, self.current = (np.zeros_like(self.kp) for _ in range(3))
-        self.outer_loop = (self.kp, self.kd, self.feedforward, use_feedforward, self.qdd_ref, self.scratch)
+        self.outer_loop = OuterLoop(self.kp, self.kd, self.feedforward, use_feedforward, self.qdd_ref, self.scratch)

@@ -27,11 +27,12 @@ from afc_mujoco.controllers.base import (
 )
 from afc_mujoco.controllers.dynamics import Dynamics, inertia_diagonal
 from afc_mujoco.controllers.outer_loop import (
+    OuterLoop,
     OuterLoopController,
     applied_torque,
     kd_param,
     kp_param,
-    reference_acceleration,
+    outer_loop_acceleration,
 )
 from afc_mujoco.kernel.law import law
 from afc_mujoco.parameters import Parameters
@@ -76,20 +77,19 @@ class TDCController(OuterLoopController):
         self.c = self.per_joint("c")
         self.torque = np.zeros_like(self.kp)  # τ_{k−1}: nothing commanded before the first step
         self.form = CompiledForm(
-            tdc_currents, (*self.outer_loop, self.dynamics.handle, self.c, self.kt, self.torque,
+            tdc_currents, (self.outer_loop, self.dynamics.handle, self.c, self.kt, self.torque,
                            self.signals["inertia_estimate_kgm2"], self.signals["disturbance_estimate_nm"], self.current),
             applied_torque, (self.current, self.kt, self.torque))
 
 
 @law
 def tdc_currents(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, measured_torque: np.ndarray, q_ref: np.ndarray,
-                 qd_ref: np.ndarray, qdd_ref: np.ndarray, kp: np.ndarray, kd: np.ndarray, feedforward: np.ndarray,
-                 use_feedforward: bool, qdd_ref_out: np.ndarray, scratch: np.ndarray, dynamics: Dynamics,
+                 qd_ref: np.ndarray, qdd_ref: np.ndarray, outer: OuterLoop, dynamics: Dynamics,
                  c: np.ndarray, kt: np.ndarray, torque: np.ndarray, inertia: np.ndarray, estimate: np.ndarray,
                  current: np.ndarray) -> np.ndarray:
     """I = τ_k / Kt (n, joints) [A]; M̄ into inertia and τ_{k−1} − M̄ θ̈_{k−1} into estimate. The torque sensor
     is not used."""
-    reference_acceleration(q, qd, q_ref, qd_ref, qdd_ref, kp, kd, feedforward, use_feedforward, qdd_ref_out, scratch)
-    tdc_torque(qdd_ref_out, qdd, inertia_diagonal(dynamics, q), c, torque, inertia, estimate, scratch)
+    qdd_ref_out = outer_loop_acceleration(q, qd, q_ref, qd_ref, qdd_ref, outer)
+    tdc_torque(qdd_ref_out, qdd, inertia_diagonal(dynamics, q), c, torque, inertia, estimate, outer.scratch)
     np.divide(torque, kt, current)
     return current
