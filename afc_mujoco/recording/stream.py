@@ -95,8 +95,9 @@ class StreamedRecording:
     def add(self, block: TraceBlock) -> None:
         """`simulate`'s on_block: hand the block's rows to the recording process (copied now).
 
-        If the sending thread is idle, wait until it has the block (tens of µs): the compiled loop
-        keeps the GIL until the next block, and the thread could only start sending then."""
+        If the sending thread is idle, wait until it has the block (tens of µs): the numpy path holds
+        the GIL between blocks, so the thread could otherwise only start sending at the next one (the
+        compiled loop releases it while it runs)."""
         idle = self._waiting
         self._taken.clear()
         self._put(("rows", {"start": block.start, "scenarios": block.scenarios,
