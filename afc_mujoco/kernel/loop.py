@@ -162,10 +162,14 @@ def _fingerprint(parts: LoopParts) -> str:
 
 @contextlib.contextmanager
 def cheap_optimisation() -> Iterator[None]:
-    """LLVM at -O1 while a loop compiles: half the compile time of numba's default -O3, and as fast here
-    (benchmarks/compiled_loop.py); floating-point semantics are the same at every level (no fast-math)."""
+    """LLVM at -O1 while a loop compiles, unless NUMBA_OPT is set: it compiles in about half the time of
+    numba's default -O3 and ran as fast here (to compare: `NUMBA_OPT=3 python benchmarks/bench_speed.py`,
+    whose compile figure uses an empty cache); floating-point semantics are the same at every level."""
     from numba.core import config
 
+    if "NUMBA_OPT" in os.environ:  # the user's choice stands
+        yield
+        return
     default = config.OPT  # type: ignore[attr-defined]
     config.OPT = type(default)(1)  # type: ignore[attr-defined]
     try:

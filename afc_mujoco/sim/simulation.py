@@ -7,8 +7,11 @@ and path run in one batch; an arm that diverges (see `metrics`) is stopped and f
 the others go on exactly as if it were not there.
 
 The loop is a per-step kernel (`_Kernel`: control, disturbances, `mj_step`, measurement, track
-error, divergence rules) and observers called after each step (`StepObserver`: traces, streamed
-blocks, progress); the error sums live in the kernel, in `tracking.ErrorBlocks`.
+error, divergence rules, traces) and observers called after the steps they ask for (`StepObserver`:
+streamed blocks, progress). The kernel runs on the numpy path (`_Kernel.step` per step) or as one
+compiled loop over the same laws (`afc_mujoco.kernel.loop`), which returns to Python only at the
+observers' steps, where an arm breaks a divergence rule (frozen here, by the same code) and for
+sensor noise.
 """
 
 from __future__ import annotations
@@ -414,7 +417,8 @@ class _Kernel:
         compiling = True
 
         def run_compiled(k0: int, k1: int) -> bool:
-            """Steps k0 … k1 − 1 in the compiled loop; Python only where an arm breaks a divergence rule."""
+            """Steps k0 … k1 − 1 in the compiled loop; Python only where an arm breaks a divergence rule or the
+            sensor chain needs noise."""
             nonlocal compiling
             phase, k = 0, k0
             while True:
