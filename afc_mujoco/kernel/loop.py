@@ -104,15 +104,15 @@ from afc_mujoco.sensors.chain import measure, needs_noise
 def run_steps(k0, k1, phase, any_frozen, state, groups, trace_rows, estimate_rows, inertia_rows, track_arguments,
               seen, chain_arguments, noise_state, measurement_rows, {arguments or "_"}):
     (model, data, q, qd, ctrl, command, qdd_m, torque_m, last_qd, last_q, ref_q, ref_qd, ref_qdd, ref_end_point,
-     substeps, period, h, limits, limited, lagged, lag_step, beta, no_lag, current_high, current_low, in_order,
-     sensor_torque, sensordata, sensor_adr, frozen, error, total, total_sq, maximum, count, max_current,
+     substeps, period, h, low_limits, limits, limited, lagged, lag_step, beta, no_lag, current_high, current_low,
+     in_order, sensor_torque, sensordata, sensor_adr, frozen, error, total, total_sq, maximum, count, max_current,
      max_speed, max_error) = state
     seen_q, seen_qd, seen_qdd, seen_torque = seen
 {"".join(views)}    k = k0
     while k < k1:
         if phase == 0 and k % substeps == 0:
 {measure}{"".join(control)}            if limited:
-                np.clip(command, -limits, limits, command)
+                np.clip(command, low_limits, limits, command)
 {"".join(limited)}            if any_frozen:
                 zero_rows(command, frozen)
             if not within(command, max_current):

@@ -270,6 +270,7 @@ class _Kernel:
         measured = [(arms, controller, Measurement(*(x[arms] for x in seen))) for arms, controller in run.controllers]
         self.chain = chain
         limits = np.array([[s.actuator.current_limit_a or np.inf] for s in run.scenarios])  # (n, 1) [A]
+        low_limits = -limits
         limited = bool(np.isfinite(limits).any())
         commanded = [(arms, controller) for arms, controller in run.controllers if limited]
         # The current loop's lag, exact for a command held over each physics step: I ← I + β (I_cmd − I).
@@ -339,7 +340,7 @@ class _Kernel:
                 for arms, controller, measurement in measured:
                     command[arms] = controller.currents(measurement, sample)
                 if limited:  # the drive saturates, and tells each controller what it applies
-                    np.clip(command, -limits, limits, out=command)
+                    np.clip(command, low_limits, limits, out=command)
                     for arms, controller in commanded:
                         controller.commanded(command[arms])
                 if any_frozen:
@@ -397,8 +398,8 @@ class _Kernel:
         estimate_rows = np.zeros((0, n, nj)) if recorder is None else recorder.estimate
         inertia_rows = np.zeros((0, n, nj)) if recorder is None else recorder.inertia
         state = (model._address, data._address, q, qd, ctrl, command, qdd_measured, torque_measured, last_qd, last_q,
-                 ref.q, ref.qd, ref.qdd, ref_end_point, substeps, period, h, limits, limited, lagged, lag_step, beta,
-                 no_lag, current_high, current_low, in_order, sensor_torque, data.sensordata,
+                 ref.q, ref.qd, ref.qdd, ref_end_point, substeps, period, h, low_limits, limits, limited, lagged,
+                 lag_step, beta, no_lag, current_high, current_low, in_order, sensor_torque, data.sensordata,
                  sensor_adr, frozen, error_buffer, sums.total, sums.total_sq,
                  sums.maximum, count, MAX_CURRENT_A, MAX_JOINT_SPEED_RAD_S, MAX_TRACK_ERROR_M)
         track_arguments = tracking.compiled()[1]
