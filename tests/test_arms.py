@@ -55,6 +55,8 @@ def test_the_shipped_arms_load_with_their_joint_names():
      "needs gear = Kt > 0"),
     (lambda s: s.replace('<numeric name="afc_path_speed" data="0.2"/>', ""), "afc_path_speed is missing"),
     (lambda s: s.replace('data="1 0 0 0 1 0"', 'data="1 0 0 1 1 0"'), "axes u, v must be orthonormal"),
+    (lambda s: s.replace('<numeric name="afc_path_speed" data="0.2"/>', '<numeric name="afc_path_speed" data="1e300"/>'),
+     "too large to represent"),  # ω = v / r and r ω² overflow: an error, not NaN references and a RuntimeWarning
     (lambda s: s.replace('<site name="tip" pos="0 0 0"/>', '<site name="tip" pos="0.01 0 0"/>'),
      "centre of mass is 0.01 m from site 'tip'"),
     (lambda s: s.replace("<mujoco", "<mujoc", 1), "MuJoCo cannot load it"),
@@ -139,6 +141,17 @@ def test_a_path_out_of_reach_is_an_error_before_any_step():
         Scenario(arm=arm, path=CirclePath(centre_m=(0.35, 0.0, 0.0), radius_m=0.2))
     with pytest.raises(PathError, match="reachable workspace"):
         Scenario(path=CirclePath(centre_m=(0.25, 0.1, 0.0), radius_m=0.4))  # the two-link closed form
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+def test_a_path_whose_rates_overflow_is_an_error_not_a_warning():
+    with pytest.raises(ValueError, match="too large to represent"):
+        CirclePath(speed_m_s=1e300, radius_m=1e-10)
+    with pytest.raises(ValueError, match="too large to represent"):
+        CirclePath(speed_m_s=0.9, radius_m=5e-309)  # ω overflows though r ω² = v² / r would not
+    with pytest.raises(ValueError, match="too large to represent"):
+        JointSinePath(centre=(0.0,), amplitude=(1e300,), frequency_rad_s=1e10)
+    CirclePath(speed_m_s=1e3, radius_m=1e-3).end_point(np.linspace(0.0, 10.0, 11))  # large, not overflowing
 
 
 def test_a_joint_outside_its_range_is_an_error():

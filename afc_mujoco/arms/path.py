@@ -35,6 +35,10 @@ class CirclePath:
             raise ValueError("the circle's numbers must be finite")
         if self.radius_m <= 0 or self.speed_m_s <= 0:
             raise ValueError("the circle's radius and speed must be > 0")
+        w = self.speed_m_s / self.radius_m
+        if not math.isfinite(w * w * self.radius_m):  # ω, ω² and r ω², or they overflow in end_point
+            raise ValueError(f"the circle's speed {self.speed_m_s:g} m/s over its radius {self.radius_m:g} m "
+                             "gives an angular rate or acceleration too large to represent")
         u, v = np.asarray(self.axes).reshape(2, 3)
         if max(abs(u @ u - 1), abs(v @ v - 1), abs(u @ v)) > _ORTHONORMAL_TOLERANCE:
             raise ValueError("the circle's axes u, v must be orthonormal")
@@ -78,6 +82,10 @@ class JointSinePath:
             raise ValueError("a joint path needs one centre and one amplitude per joint")
         if not all(math.isfinite(x) for x in (*self.centre, *self.amplitude, self.frequency_rad_s)):
             raise ValueError("the joint path's numbers must be finite")
+        w = self.frequency_rad_s
+        if not all(math.isfinite(a * w * w) for a in (*self.amplitude, 1.0)):  # q̈ overflows otherwise
+            raise ValueError(f"the joint path's frequency {w:g} rad/s with its amplitudes gives an "
+                             "acceleration too large to represent")
 
     def joints(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """q, q̇, q̈ (len(t), joints) at times t [s]."""
