@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import re
 from pathlib import Path
 
@@ -315,3 +316,19 @@ def test_the_shipped_arms_are_found_in_an_installed_layout(tmp_path, monkeypatch
     (package / "models" / "two_link_arm.xml").write_text("<mujoco/>")
     monkeypatch.setattr(arm_module, "__file__", str(package / "arms" / "arm.py"))
     assert arm_module.models_folder() == package / "models"
+
+
+def test_the_portable_functions_agree_with_numpys():
+    """portable.solve_2x2 solves (either pivot row) to rounding; arccos, arctan2 are the C library's."""
+    from afc_mujoco.arms import portable
+
+    rng = np.random.default_rng(3)
+    a, b = rng.normal(size=(1000, 2, 2)), rng.normal(size=(1000, 2))
+    a[:500, 0, 0] *= 1e-3  # the second row is the pivot
+    x = portable.solve_2x2(a, b)
+    np.testing.assert_allclose((a @ x[..., None])[..., 0], b, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(x, np.linalg.solve(a, b[..., None])[..., 0], rtol=1e-9, atol=1e-12)
+    y, z = rng.normal(size=(2, 64))
+    assert portable.arctan2(y, z).tolist() == [math.atan2(p, q) for p, q in zip(y, z)]
+    cosines = np.tanh(y)
+    assert portable.arccos(cosines).tolist() == [math.acos(c) for c in cosines]

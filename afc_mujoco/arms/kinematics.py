@@ -12,6 +12,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from afc_mujoco.arms import portable
+
 
 @dataclass(frozen=True)
 class TwoLinkKinematics:
@@ -69,8 +71,8 @@ class TwoLinkKinematics:
         cos2 = (r2 - self.l1**2 - self.l2**2) / (2 * self.l1 * self.l2)
         if np.any(np.abs(cos2) > 1.0):
             raise ValueError("path leaves the arm's reachable workspace")
-        t2 = np.arccos(cos2)
-        t1 = np.arctan2(dy, dx) - np.arctan2(self.l2 * np.sin(t2), self.l1 + self.l2 * np.cos(t2))
+        t2 = portable.arccos(cos2)  # the same bits on every machine (module `portable`), as np.sin and np.cos are
+        t1 = portable.arctan2(dy, dx) - portable.arctan2(self.l2 * np.sin(t2), self.l1 + self.l2 * np.cos(t2))
         return np.stack([t1, t2], axis=-1)
 
 

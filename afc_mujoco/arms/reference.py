@@ -27,6 +27,7 @@ import math
 
 import numpy as np
 
+from afc_mujoco.arms import portable
 from afc_mujoco.arms.arm import Arm, ArmError
 from afc_mujoco.arms.kinematics import ArmKinematics, PlanarTwoLinkKinematics, TwoLinkKinematics, two_link_of
 from afc_mujoco.arms.path import PAPER_AXES, CirclePath, JointReference, JointSinePath, Path
@@ -117,8 +118,8 @@ def two_link_reference(path: CirclePath, kinematics: TwoLinkKinematics, t: np.nd
                         f"be {distance[worst]:.4g} m from the shoulder, the arm reaches {low:.4g} to {high:.4g} m"
                         ) from None
     jac = kinematics.jacobian(q)
-    qd = np.linalg.solve(jac, v[:, :2, None])[..., 0]
-    qdd = np.linalg.solve(jac, (a[:, :2] - kinematics.jacobian_dot_qdot(q, qd))[..., None])[..., 0]
+    qd = portable.solve_2x2(jac, v[:, :2])  # not np.linalg.solve: its bits vary with the machine's LAPACK kernels
+    qdd = portable.solve_2x2(jac, a[:, :2] - kinematics.jacobian_dot_qdot(q, qd))
     return JointReference(time_s=t, q=q, qd=qd, qdd=qdd, end_point=p)
 
 
