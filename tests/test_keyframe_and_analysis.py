@@ -121,6 +121,8 @@ def test_inner_loop_limit_is_the_outer_loop_free_limit_of_critical_c() -> None:
     from afc_mujoco.sim.analysis import critical_c, path_inertia
 
     inertias = path_inertia(CirclePath(), samples=120)
-    no_outer_loop = AFCGains(kp=1e-9, kd=1e-9)
+    # a negligible outer loop: its modes at 1 − O(1e-6) stay clear of the eigenvalue solver's rounding near the
+    # double root at 1 (~1e-8: with kp = kd = 1e-9 the radius there exceeded 1 by rounding, by the machine's LAPACK)
+    no_outer_loop = AFCGains(kp=1e-3, kd=1e-3)
     assert abs(critical_c(inertias, no_outer_loop, 0.001, tolerance=1e-5)
                - c_bound_along_path(CirclePath(), samples=120).min()) < 1e-4
