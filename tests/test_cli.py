@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -167,3 +169,26 @@ def test_sensors_preset_by_option_or_parameter(run_cli, tmp_path: Path) -> None:
     assert option == param and option["sensors"]["angle"] == "encoder" and option["actuator"]["current_limit_a"] == 50
     code, _, err = run_cli("run", *SHORT, "--sensors", "lab", "-p", "sensors=ideal", "--out", str(tmp_path / "both"))
     assert code == 2 and "given twice" in err
+
+
+def _exit_now_script(body: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-c", "import atexit, threading, time\n"
+                           "from afc_mujoco.cli.entry import exit_now\n" + body], capture_output=True, text=True)
+
+
+def test_the_command_lines_fast_exit_runs_the_exit_handlers_and_flushes_its_output():
+    """exit_now skips the interpreter's teardown, not the exit handlers, the buffered output, or a thread
+    Python would wait for."""
+    done = _exit_now_script("atexit.register(lambda: print('handler'))\nprint('output', end=' ')\nexit_now(3)")
+    assert (done.returncode, done.stdout) == (3, "output handler\n")
+    done = _exit_now_script("threading.Thread(target=lambda: (time.sleep(0.2), print('thread'))).start()\nexit_now(4)")
+    assert (done.returncode, done.stdout) == (4, "thread\n")
+
+
+def test_the_console_script_exits_with_the_commands_code():
+    script = Path(sys.executable).parent / "afc-mujoco"
+    command = [str(script)] if script.exists() else [sys.executable, "-m", "afc_mujoco"]
+    bad = subprocess.run([*command, "bench", "--nonsense"], capture_output=True, text=True)
+    assert bad.returncode == 2 and bad.stderr.startswith("afc-mujoco: error: No such option: --nonsense")
+    version = subprocess.run([*command, "--version"], capture_output=True, text=True)
+    assert version.returncode == 0 and version.stdout.startswith("afc-mujoco ")

@@ -6,12 +6,19 @@ into an ImportError. So while it loads, Ctrl-C is only noted, and acted on once 
 Only the standard library's `signal` and `sys` are imported before; a command that will record
 starts its recording process first (`afc_mujoco.recording.process`, standard library only), so
 that the process's imports run on the other core while the command line loads.
+
+At the end it exits without the interpreter's teardown (`exit_now`): after a run, freeing what numba,
+MuJoCo and numpy hold took a third of a second on this machine, a quarter of `bench`'s wall time.
 """
 
 from __future__ import annotations
 
+import atexit
+import os
 import signal
 import sys
+import threading
+from typing import NoReturn
 
 RECORDING_COMMANDS = ("bench", "run")  # they write recording.rrd unless told --no-record
 
@@ -51,3 +58,21 @@ def main() -> None:
         run()
     except KeyboardInterrupt:
         _aborted()
+    except SystemExit as stop:  # how the command line always ends
+        exit_now(stop.code if isinstance(stop.code, int) else 0 if stop.code is None else 1)
+    exit_now(0)
+
+
+def exit_now(code: int) -> NoReturn:
+    """Exit with code once the exit handlers have run and the output is flushed, skipping the rest of
+    the interpreter's teardown: every file a command writes is closed (and renamed into place) by then.
+    With a thread still running that Python would wait for, exit as Python does."""
+    if any(not t.daemon for t in threading.enumerate() if t is not threading.main_thread()):
+        sys.exit(code)
+    atexit._run_exitfuncs()  # the recording processes kept, logging's, Dask's
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe (`| head`), a closed stream
+            pass
+    os._exit(code)
