@@ -12,13 +12,17 @@
    process of a warm-up, with rerun imported. The overhead is split into its parts: what the
    simulation takes longer (keeping and handing over the traces, and sharing the machine with the
    recording process) and what is left to wait for when the simulation has ended.
+3. The floor (with --floor pairs): `afc-mujoco --engine E bench --no-record` alone, against the same
+   beside a process that only burns, on the other core, as much CPU time as recording added in 1.
+   (the median difference of the CPU times). No recording can cost less than this on a machine
+   whose cores slow each other down: it is what the second core costs, not what rerun does.
 
 The overhead is median(recorded) / median(not recorded) − 1. The machine is shared: a pair during
 which other processes used more than FOREIGN_CPU_S of CPU (/proc/stat's busy time less this
 process's and its children's) is measured again, and how many were is in the result. The compiled
 engine's machine code comes from numba's cache, warmed by a first command of each kind.
 
-    python benchmarks/recording_overhead.py [--cli 7] [--repeats 5] [--engines numpy,compiled]
+    python benchmarks/recording_overhead.py [--cli 7] [--repeats 5] [--floor 7] [--engines numpy,compiled]
         [--json benchmarks/recording_overhead.json]
 """
 
@@ -50,6 +54,7 @@ from afc_mujoco.sim.simulation import simulate
 ENGINES = ("numpy", "compiled") if HAVE_NUMBA else ("numpy",)
 FOREIGN_CPU_S = 0.1  # [s] of other processes' CPU time during a pair that has it measured again
 MAX_TRIES = 20  # per pair: then it is kept, and counted as disturbed
+BURN = "import sys, time\nstart = time.process_time()\nwhile time.process_time() - start < float(sys.argv[1]): pass"
 IMPORT_RERUN = ("import time; t = time.perf_counter(); import rerun; "
                 "print(time.perf_counter() - t, rerun.__version__)")
 
@@ -124,6 +129,20 @@ def cli_once(out: Path, engine: str, record: bool) -> tuple[float, float]:
     return time.perf_counter() - start, own_cpu_s() - cpu
 
 
+def beside_burner_once(out: Path, engine: str, burn_cpu_s: float, burning: bool) -> tuple[float, float]:
+    """`afc-mujoco --engine E bench --no-record` in a fresh process, alone or beside a process that burns
+    burn_cpu_s of CPU, started just before it (as the recording process is): (wall time, CPU time) [s]."""
+    command = [sys.executable, "-m", "afc_mujoco", "--engine", engine, "bench", "--no-record", "--overwrite",
+               "--out", str(out)]
+    start, cpu = time.perf_counter(), own_cpu_s()
+    burner = subprocess.Popen([sys.executable, "-c", BURN, str(burn_cpu_s)]) if burning else None
+    subprocess.run(command, check=True, capture_output=True)
+    elapsed = time.perf_counter() - start
+    if burner is not None:
+        burner.wait()
+    return elapsed, own_cpu_s() - cpu
+
+
 def bench_once(out: Path, record: bool) -> tuple[float, float, float]:
     """One `bench` as the command runs it, in this process: (total, simulation, wait after it) [s]."""
     scenarios = bench_scenarios(AFCGains(), PDGains(), SimulationSettings())
@@ -144,13 +163,17 @@ def bench_once(out: Path, record: bool) -> tuple[float, float, float]:
     return time.perf_counter() - start, simulated - started, finished - simulated
 
 
-def engine_result(engine: str, out: Path, cli: int, repeats: int) -> dict[str, object]:
-    """Both measurements on one engine."""
+def engine_result(engine: str, out: Path, cli: int, repeats: int, floor: int) -> dict[str, object]:
+    """The three measurements on one engine."""
     print(f"{engine}:", flush=True)
     for record in (False, True):  # warm-up: numba's cache, the file system
         cli_once(out, engine, record)
     end_to_end = Pairs()
     end_to_end.measure(cli, lambda record: cli_once(out, engine, record), "end to end")
+    burn_cpu_s = max(0.0, end_to_end.median(True, 1) - end_to_end.median(False, 1))
+    beside = Pairs()
+    beside.measure(floor, lambda burning: beside_burner_once(out, engine, burn_cpu_s, burning),
+                   f"floor (alone / beside {burn_cpu_s:.2f} s of CPU burnt)")
     os.environ[ENGINE_VARIABLE] = engine  # simulate's engine in this process
     for record in (False, True):
         bench_once(out, record)
@@ -159,6 +182,7 @@ def engine_result(engine: str, out: Path, cli: int, repeats: int) -> dict[str, o
     del os.environ[ENGINE_VARIABLE]
     return {"end_to_end": {**end_to_end.summary(), "plain_cpu_s": end_to_end.median(False, 1),
                            "recorded_cpu_s": end_to_end.median(True, 1)},
+            "floor": {**beside.summary(), "burnt_cpu_s": burn_cpu_s},
             "in_process": {**in_process.summary(),
                            "simulation_extra_s": in_process.median(True, 1) - in_process.median(False, 1),
                            "wait_after_simulation_s": in_process.median(True, 2)},
@@ -169,6 +193,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cli", type=int, default=7, help="end-to-end pairs of processes per engine (default 7)")
     parser.add_argument("--repeats", type=int, default=5, help="in-process pairs per engine (default 5)")
+    parser.add_argument("--floor", type=int, default=7, help="pairs alone / beside a CPU burner per engine (default 7)")
     parser.add_argument("--engines", default=",".join(ENGINES), help=f"comma-separated (default {','.join(ENGINES)})")
     parser.add_argument("--json", type=Path, default=Path(__file__).with_suffix(".json"),
                         help="where to write the result (default: beside this script)")
@@ -176,7 +201,7 @@ def main() -> None:
 
     load_before = os.getloadavg()
     with tempfile.TemporaryDirectory() as folder:
-        engines = {engine: engine_result(engine, Path(folder), args.cli, args.repeats)
+        engines = {engine: engine_result(engine, Path(folder), args.cli, args.repeats, args.floor)
                    for engine in args.engines.split(",")}
     imports = [subprocess.run([sys.executable, "-c", IMPORT_RERUN], check=True, capture_output=True,
                               text=True).stdout.split() for _ in range(3)]
@@ -192,10 +217,11 @@ def main() -> None:
         "machine": {"platform": platform.platform(), "processor": platform.machine(), "cpus": os.cpu_count()},
     }
     for engine, measured in engines.items():
-        e2e, one = measured["end_to_end"], measured["in_process"]
+        e2e, one, floor = measured["end_to_end"], measured["in_process"], measured["floor"]
         print(f"{engine}: end to end {e2e['plain_s']:.3f} s -> {e2e['recorded_s']:.3f} s, "
               f"overhead {100 * e2e['overhead_ratio']:.1f} % (CPU {e2e['plain_cpu_s']:.2f} s -> "
-              f"{e2e['recorded_cpu_s']:.2f} s); in one process {one['plain_s']:.3f} s -> "
+              f"{e2e['recorded_cpu_s']:.2f} s); floor {100 * floor['overhead_ratio']:.1f} % (beside "
+              f"{floor['burnt_cpu_s']:.2f} s of CPU burnt); in one process {one['plain_s']:.3f} s -> "
               f"{one['recorded_s']:.3f} s, {100 * one['overhead_ratio']:.1f} % (simulation "
               f"{1e3 * one['simulation_extra_s']:+.0f} ms, then {1e3 * one['wait_after_simulation_s']:.0f} ms)")
     temporary = args.json.with_name(f".{args.json.name}.partial")
