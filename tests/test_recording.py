@@ -707,3 +707,63 @@ def test_recording_imports_rerun_only_in_the_recording_process(tmp_path: Path) -
     assert read_recording(tmp_path / RECORDING_FILE).time_range_s == (0.0, pytest.approx(0.01))
     imported = json.loads(done.stderr.splitlines()[-1])  # the modules of the command's process when it ends
     assert "rerun" not in imported and "afc_mujoco.recording.stream" in imported
+
+
+# A process that has not loaded rerun and runs no other thread forks its recording process (this one has
+# rerun loaded: the script runs in a new interpreter). It records as a new interpreter does, and dies as one.
+_FORK_SCRIPT = """
+import sys
+from pathlib import Path
+from afc_mujoco.controllers import AFCGains, PDGains
+from afc_mujoco.paper.bench import bench_scenarios
+from afc_mujoco.recording import StreamedRecording, process, stream
+from afc_mujoco.results import OutputError
+from afc_mujoco.sim.scenario import SimulationSettings
+from afc_mujoco.sim.simulation import simulate
+
+out, forks = Path(sys.argv[1]), sys.argv[2] == "fork"
+process.RecordingProcess.FORKS = forks
+scenarios = bench_scenarios(AFCGains(), PDGains(), SimulationSettings(duration_s=0.5))[:2]
+with StreamedRecording(out / "recording.rrd", scenarios, command="test", keep_process=False) as recording:
+    assert isinstance(recording._process.popen, process.ForkedServe) == forks
+    recording.finish(simulate(scenarios, on_block=recording.add, block_steps=100))
+assert "rerun" not in sys.modules  # imported in the recording process only
+with StreamedRecording(out / "killed.rrd", scenarios, command="test", keep_process=False) as recording:
+    recording._process.popen.kill()
+    try:
+        recording.finish(simulate(scenarios, on_block=recording.add, block_steps=100))
+    except OutputError as error:
+        print(error)
+recording = StreamedRecording(out / "orphan.rrd", scenarios, command="test", keep_process=False)
+simulate(scenarios, on_block=recording.add, block_steps=100)  # rows, and no end
+recording._outbox.put(None)
+recording._sender.join()
+popen = recording._process.popen
+popen.stdin.close()  # what the process sees when this one dies
+print("orphan exit", popen.wait(timeout=60), "file left", recording.temporary.exists())
+recording.close()
+"""
+
+
+@pytest.mark.skipif(not process.RecordingProcess.FORKS, reason="forks on Linux only")
+def test_a_forked_recording_process_records_and_fails_as_a_new_interpreter_does(tmp_path) -> None:
+    contents, outputs = {}, {}
+    for how in ("fork", "spawn"):
+        out = tmp_path / how
+        out.mkdir()
+        done = subprocess.run([sys.executable, "-c", _FORK_SCRIPT, str(out), how], capture_output=True, text=True,
+                              timeout=300)
+        assert done.returncode == 0, done.stderr
+        outputs[how] = done.stdout.replace(str(out), "OUT")
+        contents[how] = read_recording(out / RECORDING_FILE)
+        assert sorted(p.name for p in out.iterdir()) == [RECORDING_FILE]  # nothing of the killed or orphaned ones
+    assert outputs["fork"] == outputs["spawn"]
+    (message, orphan) = outputs["fork"].splitlines()
+    assert message.startswith("cannot write recording 'OUT/killed.rrd': the recording process ended with exit code -9")
+    assert orphan == "orphan exit 0 file left False"
+    fork, spawn = contents["fork"], contents["spawn"]
+    assert fork.entity_paths == spawn.entity_paths and fork.time_range_s == spawn.time_range_s == (0.0, 0.5)
+    assert fork.series.keys() == spawn.series.keys()
+    for entity, series in fork.series.items():
+        np.testing.assert_array_equal(series.values, spawn.series[entity].values, err_msg=entity)
+    assert fork.has_blueprint and spawn.has_blueprint

@@ -3,9 +3,10 @@
 Importing the command line (MuJoCo, numpy, typer, rich) takes most of a second. An interrupt then
 would end in a traceback, or worse inside an extension module's initialisation, which turns it
 into an ImportError. So while it loads, Ctrl-C is only noted, and acted on once loading is done.
-Only the standard library's `signal` and `sys` are imported before; a command that will record
-starts its recording process first (`afc_mujoco.recording.process`, standard library only), so
-that the process's imports run on the other core while the command line loads.
+Only the standard library is imported before. A command that will record starts its recording
+process (`afc_mujoco.recording.process`) as soon as it helps: on Linux a fork once the command line
+is loaded (it shares those imports), elsewhere a new interpreter first, whose imports then run on
+the other core while the command line loads.
 
 At the end it exits without the interpreter's teardown (`exit_now`): after a run, freeing what numba,
 MuJoCo and numpy hold took a third of a second on this machine, a quarter of `bench`'s wall time.
@@ -44,12 +45,20 @@ def main() -> None:
     """Run `afc_mujoco.cli.app.main`; Ctrl-C at any point is one line on stderr and exit code 130."""
     noted: list[int] = []
     loading = signal.signal(signal.SIGINT, lambda signum, frame: noted.append(signum))
+    # The command line never renders with MuJoCo: without this, importing mujoco imports glfw, which
+    # starts a Python process to ask the GLFW library's version (30 ms; a Ctrl-C then is its fatal error).
+    os.environ.setdefault("MUJOCO_GL", "disable")
     try:
-        if records(sys.argv[1:]):
+        recording = records(sys.argv[1:])
+        if recording:
             from afc_mujoco.recording.process import RecordingProcess
 
-            RecordingProcess.start_early()
+            if not RecordingProcess.FORKS:  # a new interpreter: its imports beside this one's
+                RecordingProcess.start_early()
         from afc_mujoco.cli.app import main as run
+
+        if recording and RecordingProcess.FORKS:  # a fork: of this process once it has imported the rest
+            RecordingProcess.start_early()
     finally:
         signal.signal(signal.SIGINT, loading)
     if noted:

@@ -1,20 +1,27 @@
 """The recording process of `StreamedRecording`, seen from this process: started, kept, stopped.
 
-Only the standard library, so that the command line can start it before its own imports
-(`afc_mujoco.cli.entry`): its import of numpy, MuJoCo and rerun then overlaps with them. What
-runs in it is `afc_mujoco.recording.stream._serve`.
+On Linux, while this process runs no other thread and has not loaded rerun, the process is a fork
+of this one (`ForkedServe`): it shares what is imported already (numpy, MuJoCo, this package), so
+that only rerun is left to import, on the other core. Elsewhere it is a new interpreter, and this
+module imports only the standard library, so that the command line can start one before its own
+imports (`afc_mujoco.cli.entry`, `RecordingProcess.FORKS`): its imports then overlap with them.
+What runs in it is `afc_mujoco.recording.stream._serve`.
 """
 
 from __future__ import annotations
 
 import atexit
+import gc
 import os
 import pickle
+import signal
 import subprocess
 import sys
 import tempfile
+import threading
+import time
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 # Ctrl-C is the parent's to handle (it stops this process): ignored from the start, imports included.
 _SERVE = ("import signal, sys; signal.signal(signal.SIGINT, signal.SIG_IGN); "
@@ -26,14 +33,19 @@ class RecordingProcess:
     """A recording process (`_serve`), and the file its stderr goes to, for the error messages."""
 
     idle: list[RecordingProcess] = []  # at most one, waiting for its next recording
+    FORKS = sys.platform == "linux"  # where a process may be forked (if `ForkedServe.possible` then)
 
     def __init__(self) -> None:
         self.stderr = tempfile.TemporaryFile()
         self.recorded = False  # whether it was handed a recording (one that was not may still be importing)
+        self.popen: subprocess.Popen[bytes] | ForkedServe
         try:
-            self.popen = subprocess.Popen(
-                [sys.executable, "-c", _SERVE], stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self.stderr,
-                env={**os.environ, "MUJOCO_GL": "disable"})  # it never renders: skip importing OpenGL
+            if self.FORKS and ForkedServe.possible():
+                self.popen = ForkedServe(self.stderr)
+            else:
+                self.popen = subprocess.Popen(
+                    [sys.executable, "-c", _SERVE], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                    stderr=self.stderr, env={**os.environ, "MUJOCO_GL": "disable"})  # it never renders: no OpenGL
         except BaseException:
             self.stderr.close()
             raise
@@ -97,6 +109,94 @@ class RecordingProcess:
             self.popen.kill()
             self.popen.wait()
         self.stderr.close()
+
+
+class ForkedServe:
+    """A fork of this process running `_serve` on two pipes, seen through the part of `subprocess.Popen`
+    that RecordingProcess uses (pid, stdin, stdout, poll, wait, kill)."""
+
+    def __init__(self, stderr: IO[bytes]) -> None:
+        self_pid = os.getpid()
+        inbox_read, inbox_write = os.pipe()
+        reply_read, reply_write = os.pipe()
+        for stream in (sys.stdout, sys.stderr):  # nothing buffered to be written twice
+            try:
+                stream.flush()
+            except (OSError, ValueError):
+                pass
+        gc.freeze()  # the fork's collector leaves this process's objects alone (their finalizers: its files)
+        try:
+            pid = os.fork()
+        except BaseException:
+            for fd in (inbox_read, inbox_write, reply_read, reply_write):
+                os.close(fd)
+            raise
+        finally:
+            if os.getpid() == self_pid:
+                gc.unfreeze()
+        if pid == 0:  # the recording process
+            _serve_forked(inbox_read, reply_write, stderr.fileno())
+        os.close(inbox_read)
+        os.close(reply_write)
+        self.pid = pid
+        self.stdin: IO[bytes] | None = os.fdopen(inbox_write, "wb")
+        self.stdout: IO[bytes] | None = os.fdopen(reply_read, "rb")
+        self.returncode: int | None = None
+
+    @staticmethod
+    def possible() -> bool:
+        """Whether a fork is safe now: no other thread (it could hold a lock the fork would need), and
+        rerun not loaded (its threads would be missing in the fork)."""
+        return threading.active_count() == 1 and "rerun" not in sys.modules
+
+    def poll(self) -> int | None:
+        """The exit code (−signal if killed), or None while it runs."""
+        if self.returncode is None:
+            try:
+                pid, status = os.waitpid(self.pid, os.WNOHANG)
+            except ChildProcessError:  # reaped by someone else: its code is lost
+                self.returncode = -1
+                return self.returncode
+            if pid:
+                self.returncode = os.waitstatus_to_exitcode(status)
+        return self.returncode
+
+    def wait(self, timeout: float | None = None) -> int:
+        """Wait for it to end [s at most, or subprocess.TimeoutExpired]; its exit code."""
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while (code := self.poll()) is None:
+            if deadline is not None and time.monotonic() > deadline:
+                raise subprocess.TimeoutExpired(f"recording process {self.pid}", timeout or 0.0)
+            time.sleep(0.005)
+        return code
+
+    def kill(self) -> None:
+        if self.poll() is None:
+            os.kill(self.pid, signal.SIGKILL)
+
+
+def _serve_forked(inbox: int, reply: int, stderr: int) -> None:
+    """In the fork: serve on the pipes, its output to stderr's file; never return into the parent's code."""
+    try:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle, as in `_SERVE`
+        os.dup2(stderr, 2)
+        os.dup2(stderr, 1)  # stray output must not reach the parent's terminal
+        keep = {0, 1, 2, inbox, reply}
+        for fd in (int(name) for name in os.listdir("/proc/self/fd")):  # the parent's other pipes and files:
+            if fd not in keep:  # held open here, they would hide the end of another process's input
+                try:
+                    os.close(fd)
+                except OSError:
+                    pass
+        from afc_mujoco.recording.stream import _serve
+
+        _serve(os.fdopen(inbox, "rb"), os.fdopen(reply, "wb"))  # exits the process
+    except BaseException:
+        import traceback
+
+        traceback.print_exc()
+    finally:
+        os._exit(1)  # `_serve` exits with 0 itself
 
 
 @atexit.register

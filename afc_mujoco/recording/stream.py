@@ -162,8 +162,9 @@ class StreamedRecording:
             pass
 
 
-def _serve() -> None:
-    """The recording process of StreamedRecording: pickled messages on stdin, replies on stdout.
+def _serve(source: Any = None, reply: Any = None) -> None:
+    """The recording process of StreamedRecording: pickled messages on source (default: stdin),
+    replies on reply (default: stdout; then stray output goes to stderr instead).
 
     For each recording: ("start", header), ("rows", block) …, ("end", records), answered by
     ("ok", None) once the file is complete, or ("error", one line). After an "ok" of a header
@@ -172,10 +173,11 @@ def _serve() -> None:
     temporary file and replies nothing.
     """
     _off_the_parents_core()  # before any thread starts, so that they all inherit it
-    reply = os.fdopen(os.dup(sys.stdout.fileno()), "wb")
-    os.dup2(sys.stderr.fileno(), sys.stdout.fileno())  # stray output must not mix with the replies
+    if reply is None:
+        reply = os.fdopen(os.dup(sys.stdout.fileno()), "wb")
+        os.dup2(sys.stderr.fileno(), sys.stdout.fileno())  # stray output must not mix with the replies
     inbox: queue.SimpleQueue[tuple[str, Any] | None] = queue.SimpleQueue()
-    threading.Thread(target=_receive, args=(sys.stdin.buffer, inbox), daemon=True).start()
+    threading.Thread(target=_receive, args=(source or sys.stdin.buffer, inbox), daemon=True).start()
     import rerun  # noqa: F401  # now, not once the first header is here: a process started early has time for it
 
     while (message := inbox.get()) is not None:
