@@ -262,9 +262,21 @@ def reference_range(scenario: Scenario, entity: str, joint: int | None = None) -
     return float(picked.min()), float(picked.max())
 
 
-@lru_cache(maxsize=8)
 def batch_dynamics(arm: Arm, payload_mass_kg: float, gravity_m_s2: tuple[float, ...] | None) -> BatchDynamics:
-    """The arm's `BatchDynamics` with this payload [kg] and gravity [m/s^2] (None: the MJCF's)."""
+    """The arm's `BatchDynamics` with this payload [kg] and gravity [m/s^2] (None: the MJCF's), one per
+    distinct gravity (the MJCF's, asked for by value, is the same batch: each costs a model compilation)."""
+    if gravity_m_s2 is not None and tuple(gravity_m_s2) == _mjcf_gravity(arm):
+        gravity_m_s2 = None
+    return _batch_dynamics(arm, payload_mass_kg, gravity_m_s2)
+
+
+@lru_cache(maxsize=8)
+def _mjcf_gravity(arm: Arm) -> tuple[float, ...]:
+    return tuple(float(g) for g in arm.load_model().opt.gravity)
+
+
+@lru_cache(maxsize=8)
+def _batch_dynamics(arm: Arm, payload_mass_kg: float, gravity_m_s2: tuple[float, ...] | None) -> BatchDynamics:
     return BatchDynamics(arm, payload_mass_kg, gravity_m_s2)
 
 
