@@ -20,6 +20,7 @@ import sys
 import tempfile
 import threading
 import time
+import warnings
 from pathlib import Path
 from typing import IO, Any
 
@@ -126,7 +127,9 @@ class ForkedServe:
                 pass
         gc.freeze()  # the fork's collector leaves this process's objects alone (their finalizers: its files)
         try:
-            pid = os.fork()
+            with warnings.catch_warnings():  # Python 3.12+ warns of any thread the OS shows: here only native
+                warnings.simplefilter("ignore", DeprecationWarning)  # ones such as OpenBLAS's, which it restarts
+                pid = os.fork()
         except BaseException:
             for fd in (inbox_read, inbox_write, reply_read, reply_write):
                 os.close(fd)
