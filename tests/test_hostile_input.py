@@ -325,6 +325,35 @@ def test_ctrl_c_while_the_command_line_loads_is_exit_130_and_one_line(tmp_path):
         assert not (out / "results.json").exists() and not list(out.glob(".*.partial"))
 
 
+_SWALLOWED_INTERRUPT = """
+import sys, time, weakref
+import afc_mujoco.cli.app as app
+
+class Lock:  # as importlib's module locks: a weakref callback runs when one is freed
+    pass
+
+def run():
+    lock = Lock()
+    ref = weakref.ref(lock, lambda r: (_ for _ in ()).throw(KeyboardInterrupt))  # Ctrl-C lands in it
+    del lock
+    for _ in range(200):
+        time.sleep(0.01)
+    print("the run went on")
+
+app.main = run
+sys.argv = ["afc-mujoco"]
+from afc_mujoco.cli.entry import main
+main()
+"""
+
+
+def test_ctrl_c_inside_a_callback_python_only_reports_still_aborts_the_run():
+    """Seen once in the test above: Ctrl-C while an import's lock was freed was "Exception ignored in
+    <function _get_module_lock.<locals>.cb>" on stderr, and the run finished with exit 0."""
+    done = subprocess.run([sys.executable, "-c", _SWALLOWED_INTERRUPT], capture_output=True, text=True, timeout=60)
+    assert (done.returncode, done.stdout, done.stderr) == (130, "", "afc-mujoco: aborted\n")
+
+
 def test_mujoco_warnings_of_a_diverging_arm_stay_off_stderr_and_out_of_the_working_directory(tmp_path, capfd):
     args = ["run", "-p", "payload_mass_kg=1e200", "--duration", "0.05", "--no-record", "--out", str(tmp_path / "out")]
     code, out, err = _cli(args, tmp_path)  # the compiler warns of a singular inertia

@@ -14,12 +14,13 @@ MuJoCo and numpy hold took a third of a second on this machine, a quarter of `be
 
 from __future__ import annotations
 
+import _thread
 import atexit
 import os
 import signal
 import sys
 import threading
-from typing import NoReturn
+from typing import Any, NoReturn
 
 RECORDING_COMMANDS = ("bench", "run")  # they write recording.rrd unless told --no-record
 
@@ -39,6 +40,22 @@ def records(argv: list[str]) -> bool:
         elif not word.startswith("-"):
             return word in RECORDING_COMMANDS and not {"--no-record", "--help"} & set(argv)
     return False
+
+
+def _interrupts_are_never_swallowed() -> None:
+    """Make a Ctrl-C that lands in a context whose exceptions Python only reports (a weakref callback
+    at the end of an import, a __del__) interrupt the run anyway, instead of printing "Exception
+    ignored in ..." and letting the run finish: the hook has another thread raise it again in the main
+    thread, once this one has left the hook (raised from the hook itself, it would land in the hook)."""
+    previous = sys.unraisablehook
+
+    def hook(unraisable: Any) -> None:
+        if isinstance(unraisable.exc_value, KeyboardInterrupt):
+            _thread.start_new_thread(_thread.interrupt_main, ())  # runs once it gets the GIL (5 ms)
+        else:
+            previous(unraisable)
+
+    sys.unraisablehook = hook
 
 
 def main() -> None:
@@ -63,6 +80,7 @@ def main() -> None:
         signal.signal(signal.SIGINT, loading)
     if noted:
         _aborted()
+    _interrupts_are_never_swallowed()
     try:
         run()
     except KeyboardInterrupt:
