@@ -151,6 +151,51 @@ def test_an_arm_that_diverges_is_frozen_at_the_same_step_and_its_neighbours_are_
             assert_same(compiled, numpy_path, exact=False)
 
 
+@pytest.mark.parametrize(("integrator", "substeps", "delay_s"),
+                         [("rk4", 1, 0.0), ("rk4", 2, 0.003), ("euler", 1, 0.003), ("implicit", 1, 0.0),
+                          ("implicitfast", 2, 0.0)])
+def test_the_split_step_reads_the_plants_inertia_and_gives_the_numpy_numbers(integrator, substeps, delay_s):
+    """Where no per-step disturbance changes the model and the sensors are ideal, the compiled loop splits each
+    control instant's mj_step around the controls (mj_step1, then the rest), and AFC, TDC and DOB read H from
+    the plant's d.M instead of computing it on their own MjData. The numpy path never splits: the same bits
+    for every integrator, with a delayed drive, a 2 ms control period, an arm frozen at a control instant
+    (AFC kp = 1e9 breaks the current rule within 6 ms: the plant is stepped from its new state) and one that
+    leaves the path later (c = 1.5)."""
+    settings = SimulationSettings(duration_s=0.4, integrator=integrator, control_substeps=substeps)
+    scenarios = [s for s in field(actuator=ActuatorSettings(delay_s=delay_s), settings=settings)
+                 if s.disturbance_name != "payload"]
+    scenarios += [dataclasses.replace(scenarios[0], controller=AFCGains(kp=1e9)),
+                  dataclasses.replace(scenarios[0], controller=AFCGains(c=1.5))]
+    batch = BatchRun(scenarios, keep_traces=True, engine="compiled")
+    compiled = batch.run()
+    numpy_path = run(scenarios, "numpy")[0]
+    readers = {controller.name: controller for _, controller in batch.controllers if controller.name in
+               ("afc", "tdc", "dob")}
+    assert set(readers) == {"afc", "tdc", "dob"} and all(d.handle.plant_fresh[0] for d in batch.plant_dynamics)
+    for controller in readers.values():  # never computed H on its own MjData
+        assert not controller.dynamics.data.xpos.any() and not controller.dynamics.data.M.any()
+    assert not compiled[-2].stable and compiled[-2].diverged_at_s == numpy_path[-2].diverged_at_s <= 0.006
+    assert_same(compiled, numpy_path, exact=False)
+    for a, b in zip(compiled, numpy_path):
+        if a.scenario.disturbance_name != "harmonic":
+            for name in ("q", "qd", "current_a", "disturbance_estimate_nm", "inertia_estimate"):
+                x, y = getattr(a.traces, name), getattr(b.traces, name)
+                if y is not None:
+                    np.testing.assert_array_equal(x, y, err_msg=f"{a.scenario.controller_name} {name}")
+
+
+def test_a_per_step_change_of_the_model_or_measured_angles_keep_the_controllers_own_inertia():
+    """A payload that changes mid-run (mj_setConst before a step) or a sensor chain: no split, H computed by the
+    controller, as on the numpy path."""
+    payload = [Scenario(controller=AFCGains(), disturbances=(PayloadChange(time_s=0.1),), simulation=SHORT)]
+    sensed = [Scenario(controller=AFCGains(), sensors=PRESETS["lab"][0], simulation=SHORT)]
+    for scenarios in (payload, sensed):
+        batch = BatchRun(scenarios, engine="compiled")
+        batch.run()
+        (dynamics,) = batch.plant_dynamics
+        assert batch.engine_used == "compiled" and not dynamics.handle.plant_fresh[0] and dynamics.data.M.any()
+
+
 class _PythonPD(Controller):
     """A user's controller with no compiled form: PD written in plain numpy."""
 

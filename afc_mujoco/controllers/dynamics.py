@@ -4,6 +4,12 @@ The controller evaluates H(q), the bias C(q, q̇)q̇ (+ gravity) and inverse dyn
 *measured* state and never reads the simulated arm's state. Its model is the simulated arm
 itself ("plant", the paper's assumption) or a nominal arm that may differ from it ("nominal").
 Passive forces (springs, damping) and friction are not part of the rigid-body model it sees.
+
+H is the one quantity the plant's own step already holds: where the compiled loop splits each
+control instant's `mj_step` around the controls (`kernel/loop.py`), MuJoCo has computed the
+plant's `d.M` at the plant's state before the controllers run, and a law asked for H at exactly
+those angles (bit for bit: ideal sensors, model "plant") reads it there instead of computing it
+again on its own MjData. The numbers are the same bits either way (tests/test_kernel.py).
 """
 
 from __future__ import annotations
@@ -16,7 +22,7 @@ import numpy as np
 from afc_mujoco.arms.model import BatchModel
 from afc_mujoco.kernel.law import law
 from afc_mujoco.kernel.mujoco_c import mj_comPos, mj_comVel, mj_crb, mj_kinematics, mj_rne
-from afc_mujoco.kernel.steps import take
+from afc_mujoco.kernel.steps import same_values, take
 
 
 class DynamicsModel:
@@ -28,9 +34,11 @@ class DynamicsModel:
     controllers whose laws compute dynamics themselves.
     """
 
-    def __init__(self, batch: BatchModel, arms: slice) -> None:
+    def __init__(self, batch: BatchModel, arms: slice, plant: mujoco.MjData | None = None) -> None:
+        """plant: the simulated arms' MjData when batch is the plant's model (H may then be read from it)."""
         self.batch = batch
         self.arms = arms
+        self.plant = plant
         self.data = mujoco.MjData(batch.model)
         model = batch.model
         nj = batch.n_joints
@@ -41,6 +49,7 @@ class DynamicsModel:
         forces = np.zeros(model.nv)
         start, stop, _ = arms.indices(batch.n_arms)
         armature = model.dof_armature.copy()  # rotor inertia [kg m^2]: in d.M, not in mj_rne's forces
+        shared = plant if plant is not None else self.data
         self.handle = Dynamics(
             model=model._address, data=self.data._address,
             q=batch.reshape(self.data.qpos)[arms], qd=batch.reshape(self.data.qvel)[arms],
@@ -48,7 +57,15 @@ class DynamicsModel:
             diagonal_adr=diagonal_adr, diagonal=np.zeros((batch.n_arms, nj)),
             block_adr=_block_addresses(model, batch.n_arms, nj), blocks=np.zeros((batch.n_arms, nj, nj)),
             forces=forces, forces_address=forces.ctypes.data, armature=armature,
-            has_armature=bool(armature.any()), start=start, stop=stop)
+            has_armature=bool(armature.any()), start=start, stop=stop,
+            plant_q=batch.reshape(shared.qpos)[arms], plant_mass=shared.M, plant_fresh=np.zeros(1, dtype=bool))
+
+    def read_plant_inertia(self, fresh: bool) -> None:
+        """Whether the loop keeps the plant's d.M computed at the plant's state at every control instant
+        (only a DynamicsModel given the plant's MjData can: see the module docstring)."""
+        if fresh and self.plant is None:
+            raise ValueError("this DynamicsModel was not given the plant's MjData")
+        self.handle.plant_fresh[0] = fresh
 
     def inertia_diagonal(self, q: np.ndarray) -> np.ndarray:
         """diag(H(q)) (n, joints) [kg m^2, or kg for slides] (see `inertia_diagonal`)."""
@@ -87,6 +104,9 @@ class Dynamics(NamedTuple):
     has_armature: bool
     start: int  # the arms start … stop − 1 of the batch
     stop: int
+    plant_q: np.ndarray  # (n, joints) the plant's qpos of these arms (the controller's own, without a plant)
+    plant_mass: np.ndarray  # the plant's d.M
+    plant_fresh: np.ndarray  # (1,) bool: the loop keeps plant_mass at the plant's state at control instants
 
 
 @law
@@ -97,24 +117,31 @@ def _positions(dyn: Dynamics, q: np.ndarray) -> None:
 
 
 @law
+def _inertia(dyn: Dynamics, q: np.ndarray) -> np.ndarray:
+    """MuJoCo's sparse H(q) (`d.M` after `mj_crb`): the plant's, where the loop keeps it fresh and q is the
+    plant's state bit for bit; else computed on the controller's MjData."""
+    if dyn.plant_fresh[0] and same_values(q, dyn.plant_q):
+        return dyn.plant_mass
+    _positions(dyn, q)
+    mj_crb(dyn.model, dyn.data)
+    return dyn.mass
+
+
+@law
 def inertia_diagonal(dyn: Dynamics, q: np.ndarray) -> np.ndarray:
     """diag(H(q)) (n, joints) read from MuJoCo's sparse inertia `d.M` after `mj_crb`.
 
     The same numbers `mj_fullM` copies into its dense matrix, without the copy (whose cost grows
     as the square of the batch).
     """
-    _positions(dyn, q)
-    mj_crb(dyn.model, dyn.data)
-    take(dyn.mass, dyn.diagonal_adr, dyn.diagonal)
+    take(_inertia(dyn, q), dyn.diagonal_adr, dyn.diagonal)
     return dyn.diagonal[dyn.start:dyn.stop]
 
 
 @law
 def mass_matrix(dyn: Dynamics, q: np.ndarray) -> np.ndarray:
     """H(q) (n, joints, joints) from `d.M`, both triangles."""
-    _positions(dyn, q)
-    mj_crb(dyn.model, dyn.data)
-    take(dyn.mass, dyn.block_adr.reshape(-1), dyn.blocks)
+    take(_inertia(dyn, q), dyn.block_adr.reshape(-1), dyn.blocks)
     return dyn.blocks[dyn.start:dyn.stop]
 
 

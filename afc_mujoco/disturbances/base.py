@@ -65,10 +65,13 @@ class Applier:
     """Acts on the arms of a running batch that have one kind of disturbance.
 
     per_arm[i] is arm i's disturbance of this kind, or None. `per_step` says whether before_step
-    must be called.
+    must be called, `forces_only` what it may change.
     """
 
     per_step: ClassVar[bool] = False
+    # Whether before_step writes only applied forces (qfrc_applied, xfrc_applied), which MuJoCo reads after
+    # a step's position and velocity stages: the compiled loop may then compute those before it runs.
+    forces_only: ClassVar[bool] = False
 
     def __init__(self, per_arm: list[Disturbance | None], batch: BatchModel, data: mujoco.MjData) -> None:
         self.per_arm = per_arm

@@ -70,6 +70,7 @@ class _HarmonicApplier(Applier):
     """Writes A sin(ω t) each step straight into `xfrc_applied` of the payloads (a view when evenly spaced)."""
 
     per_step = True
+    forces_only = True
 
     def __init__(self, per_arm: list[Disturbance | None], batch: BatchModel, data: mujoco.MjData) -> None:
         super().__init__(per_arm, batch, data)

@@ -61,6 +61,7 @@ class _HarmonicTorqueApplier(Applier):
     """
 
     per_step = True
+    forces_only = True
 
     def __init__(self, per_arm: list[Disturbance | None], batch: BatchModel, data: mujoco.MjData) -> None:
         super().__init__(per_arm, batch, data)

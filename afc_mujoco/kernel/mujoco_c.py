@@ -73,3 +73,10 @@ mj_crb = CFunction("mj_crb", 2)
 mj_comVel = CFunction("mj_comVel", 2)
 mj_rne = CFunction("mj_rne", 3, ints=(2,))  # (m, d, flg_acc, result)
 mj_setConst = CFunction("mj_setConst", 2)
+# mj_step in two halves around the controls (the loop's split step, `kernel/loop.py`):
+mj_step1 = CFunction("mj_step1", 2)  # checks, position and velocity stages: d.M at the step's state
+mj_forwardSkip = CFunction("mj_forwardSkip", 2, ints=(2, 3))  # (m, d, skipstage, skipsensor)
+mj_checkAcc = CFunction("mj_checkAcc", 2)
+mj_RungeKutta = CFunction("mj_RungeKutta", 2, ints=(2,))  # (m, d, N)
+mj_Euler = CFunction("mj_Euler", 2)
+mj_implicit = CFunction("mj_implicit", 2)

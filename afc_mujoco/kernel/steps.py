@@ -44,6 +44,16 @@ def zero_rows(values: np.ndarray, frozen: np.ndarray) -> None:
 
 
 @law
+def same_values(a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether two (n, m) arrays hold the same values (False where one is NaN), with no temporary array."""
+    for i in range(a.shape[0]):
+        for j in range(a.shape[1]):
+            if a[i, j] != b[i, j]:
+                return False
+    return True
+
+
+@law
 def within(values: np.ndarray, bound: float) -> bool:
     """Whether every value lies in [−bound, bound] (False where one is NaN)."""
     return bool(np.max(values) <= bound and np.min(values) >= -bound)

@@ -126,6 +126,8 @@ class BatchRun:
         self.end_points = arm_kinematics(arm).end_point
         self.reference: JointReference = scenarios[0].reference()
         self._nominal: BatchModel | None = None
+        self.data = mujoco.MjData(self.batch.model)  # the simulated arms
+        self.plant_dynamics: list[DynamicsModel] = []  # the controllers' dynamics of the plant's model
         self.controllers = self._controllers()
 
     def _controllers(self) -> list[tuple[slice, Controller]]:
@@ -147,7 +149,11 @@ class BatchRun:
 
     def _dynamics_model(self, arms: slice, source: str) -> DynamicsModel:
         """The dynamics of the arms `arms` from source "plant" or "nominal", on an MjData of their own."""
-        return DynamicsModel(self._dynamics_batch(source), arms)
+        if source != "plant":
+            return DynamicsModel(self._dynamics_batch(source), arms)
+        dynamics = DynamicsModel(self.batch, arms, plant=self.data)
+        self.plant_dynamics.append(dynamics)
+        return dynamics
 
     def _dynamics_batch(self, source: str) -> BatchModel:
         """The arms whose dynamics a controller computes: the plant, or the MJCF's nominal arm."""
@@ -249,7 +255,7 @@ class _Kernel:
     def __init__(self, run: BatchRun, recorder: TraceRecorder | None) -> None:
         batch, ref = run.batch, run.reference
         model, n, nj, h = batch.model, batch.n_arms, batch.n_joints, run.settings.timestep_s
-        data = mujoco.MjData(model)
+        data = run.data
         q, qd, ctrl = batch.reshape(data.qpos), batch.reshape(data.qvel), batch.reshape(data.ctrl)
         sensor_adr = batch.torque_sensor_adr.ravel().astype(np.int64)
         in_order = np.array_equal(sensor_adr, np.arange(nj * n))  # the sensors are the first, in arm order
@@ -382,13 +388,19 @@ class _Kernel:
         self.engine = "numpy"
         if run.engine == "numpy":
             return
-        parts = _loop_parts(run, disturbances, tracking, recorder, measured=chain is not None)
+        # Split each control instant's mj_step around the controls where the controllers' H at the plant's
+        # state can then be read from the plant (ideal sensors; no per-step change but applied forces).
+        split = chain is None and bool(run.plant_dynamics) and all(a.forces_only for a in per_step)
+        parts = _loop_parts(run, disturbances, tracking, recorder, measured=chain is not None,
+                            split=run.settings.integrator if split else None)
         if isinstance(parts, str):
             if run.engine == "compiled":
                 raise EngineError(f"this batch cannot run compiled: {parts}")
             return
         loop_parts, controller_arguments, commanded_arguments, signal_arrays, applier_arguments = parts
         loop = compiled_loop(loop_parts)
+        for dynamics in run.plant_dynamics:
+            dynamics.read_plant_inertia(split)
         sums = ErrorAccumulator(n)
         count = np.zeros(1, dtype=np.int64)
         error_buffer = np.zeros(n)
@@ -467,8 +479,9 @@ LoopArguments = tuple[LoopParts, list[tuple[object, ...]], list[tuple[object, ..
 
 
 def _loop_parts(run: BatchRun, disturbances: DisturbanceSet, tracking: TrackError | SiteTrackError,
-                recorder: TraceRecorder | None, *, measured: bool) -> LoopArguments | str:
-    """The batch's parts as the compiled loop takes them, or why it cannot (a part without a compiled form)."""
+                recorder: TraceRecorder | None, *, measured: bool, split: str | None) -> LoopArguments | str:
+    """The batch's parts as the compiled loop takes them, or why it cannot (a part without a compiled form).
+    split: the integrator, where control instants split mj_step (`LoopParts.split`)."""
     if not HAVE_NUMBA:
         return "numba is not installed (pip install 'afc-mujoco[fast]')"
     currents, commanded, signals = [], [], []
@@ -496,7 +509,7 @@ def _loop_parts(run: BatchRun, disturbances: DisturbanceSet, tracking: TrackErro
         applier_arguments.append(compiled[1])
     parts = LoopParts(currents=tuple(currents), commanded=tuple(commanded), appliers=tuple(appliers),
                       tracking=tracking.compiled()[0], traced=recorder is not None, signals=tuple(signals),
-                      measured=measured)
+                      measured=measured, split=split)
     return parts, controller_arguments, commanded_arguments, signal_arrays, applier_arguments
 
 
