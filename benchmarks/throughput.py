@@ -9,9 +9,10 @@ limits off (the controlled arm never reaches them; an uncontrolled PUMA would fa
 pay for constraints the closed loop never has), nothing else in the loop. Bare stepping is timed
 twice: `mj_step` called from Python (the baseline the goals name) and from a compiled loop (what
 MuJoCo alone costs). A third ceiling, "MuJoCo's share", runs every MuJoCo call the closed loop
-makes (`mj_step`; AFC's `mj_kinematics`, `mj_comPos`, `mj_crb` on its own MjData; for arms without
-the closed form, `mj_kinematics` for the tip) from a compiled loop with nothing in between: the
-closed loop's limit. Repeats are interleaved and the best of each is kept; the machine is shared
+makes (`mj_step`, or for AFC the split step the compiled loop takes so that AFC reads H from the
+plant: `mj_step1`, `mj_forwardSkip` from the velocity stage, `mj_checkAcc`, `mj_RungeKutta`; for
+arms without the closed form, `mj_kinematics` for the tip) from a compiled loop with nothing in
+between: the closed loop's limit. Repeats are interleaved and the best of each is kept; the machine is shared
 and noisy, so read the ratios. Compile time is not in these figures (the compiled loop is loaded
 from numba's cache; benchmarks/bench_speed.py reports compile and load times).
 
@@ -63,9 +64,17 @@ if HAVE_NUMBA:
     import numba
 
     from afc_mujoco.kernel.law import register_laws
-    from afc_mujoco.kernel.mujoco_c import mj_comPos, mj_crb, mj_kinematics, mj_step
+    from afc_mujoco.kernel.mujoco_c import (
+        mj_checkAcc,
+        mj_forwardSkip,
+        mj_kinematics,
+        mj_RungeKutta,
+        mj_step,
+        mj_step1,
+    )
 
     register_laws()  # numba learns MuJoCo's C functions
+    STAGE_VEL = int(mujoco.mjtStage.mjSTAGE_VEL)
 
     @numba.njit(cache=True)
     def _steps(model: int, data: int, n_steps: int) -> None:
@@ -73,13 +82,15 @@ if HAVE_NUMBA:
             mj_step(model, data)
 
     @numba.njit(cache=True)
-    def _mujoco_share(model: int, data: int, controller_data: int, dynamics: bool, tip: bool, n_steps: int) -> None:
+    def _mujoco_share(model: int, data: int, split: bool, tip: bool, n_steps: int) -> None:
         for _ in range(n_steps):
-            if dynamics:
-                mj_kinematics(model, controller_data)
-                mj_comPos(model, controller_data)
-                mj_crb(model, controller_data)
-            mj_step(model, data)
+            if split:  # RK4, as the benchmark's scenarios
+                mj_step1(model, data)
+                mj_forwardSkip(model, data, STAGE_VEL, 0)
+                mj_checkAcc(model, data)
+                mj_RungeKutta(model, data, 4)
+            else:
+                mj_step(model, data)
             if tip:
                 mj_kinematics(model, data)
 
@@ -124,9 +135,8 @@ def compiled_ceilings(run: BatchRun, controller: str) -> tuple[float, float]:
     _steps(model._address, data._address, run.settings.n_steps)
     bare = time.perf_counter() - start
     model, data = _bare_start(run)
-    controller_data = mujoco.MjData(model)
     tip = closed_form_for(run.arm, run.scenarios[0].followed) is None
-    arguments = (model._address, data._address, controller_data._address, controller == "afc", tip)
+    arguments = (model._address, data._address, controller == "afc", tip)
     _mujoco_share(*arguments, 2)
     start = time.perf_counter()
     _mujoco_share(*arguments, run.settings.n_steps)
