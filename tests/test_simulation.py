@@ -14,7 +14,7 @@ from afc_mujoco.arms.model import load_arm_model
 from afc_mujoco.controllers import CONTROLLERS, AFCGains, Measurement, PDGains
 from afc_mujoco.disturbances import ConstantTorque, Disturbance, DisturbanceSet, HarmonicForce, Spring
 from afc_mujoco.sim.scenario import Scenario, SimulationSettings
-from afc_mujoco.sim.simulation import simulate
+from afc_mujoco.sim.simulation import BatchRun, simulate
 
 H_S = 0.001
 ALL = (ConstantTorque(), Spring(), HarmonicForce())
@@ -51,6 +51,28 @@ def test_same_scenario_twice_gives_identical_results():
     assert first.metrics == second.metrics
     for name, value in _trace_arrays(first.traces).items():
         np.testing.assert_array_equal(value, _trace_arrays(second.traces)[name], err_msg=name)
+
+
+@pytest.mark.parametrize("engine", ["numpy", "compiled"])
+def test_mujocos_profiling_timers_are_off_while_a_batch_runs_and_on_again_after(engine):
+    """The bindings' clock behind `d.timer` (nearly half of a one-arm step) is not read during a run, and the
+    process gets it back: mj_step times itself again afterwards. The numbers are the same either way (the
+    golden file)."""
+    if engine == "compiled":
+        pytest.importorskip("numba")
+    model = mujoco.MjModel.from_xml_string("<mujoco><worldbody><body><joint/><geom size='.1'/></body>"
+                                           "</worldbody></mujoco>")
+    timed = mujoco.MjData(model)
+    mujoco.mj_step(model, timed)
+    assert timed.timer[mujoco.mjtTimer.mjTIMER_STEP].duration > 0  # the clock is on before
+    run = BatchRun([Scenario(controller=AFCGains(), simulation=_settings(0.05))], engine=engine)
+    run.run()
+    assert run.engine_used == engine
+    assert run.data.time == pytest.approx(0.05)  # stepped, and timed by nobody
+    assert run.data.timer[mujoco.mjtTimer.mjTIMER_STEP].duration == 0.0
+    again = mujoco.MjData(model)
+    mujoco.mj_step(model, again)
+    assert again.timer[mujoco.mjtTimer.mjTIMER_STEP].duration > 0
 
 
 def test_keep_traces_does_not_change_metrics():

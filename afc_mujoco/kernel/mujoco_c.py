@@ -8,7 +8,9 @@ Pointers are plain integers: `MjModel._address`, `MjData._address`, `array.ctype
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
+from collections.abc import Iterator
 from pathlib import Path
 
 import mujoco
@@ -24,6 +26,21 @@ def _library_path() -> str:
 
 _PATH = _library_path()
 _LIBRARY = ctypes.CDLL(_PATH)
+_TIME_CALLBACK = ctypes.c_void_p.in_dll(_LIBRARY, "mjcb_time")  # MuJoCo's clock for its profiling timers
+
+
+@contextlib.contextmanager
+def timers_off() -> Iterator[None]:
+    """MuJoCo's profiling timers (`d.timer`) off while the block runs, as they are in MuJoCo's C library
+    until a program sets `mjcb_time`: the Python bindings set it to a clock whose two readings per stage
+    cost 45 % of a one-arm RK4 `mj_step` on the machine of 2026-12-21 (8.5 µs against 4.7 µs). Nothing
+    here reads the timers, and no number depends on them; the clock is set back after the block."""
+    clock = _TIME_CALLBACK.value
+    _TIME_CALLBACK.value = None
+    try:
+        yield
+    finally:
+        _TIME_CALLBACK.value = clock
 
 
 class CFunction:

@@ -37,6 +37,7 @@ from afc_mujoco.disturbances import DisturbanceSet
 from afc_mujoco.kernel.law import HAVE_NUMBA, EngineError
 from afc_mujoco.kernel.law import engine as choose_engine
 from afc_mujoco.kernel.loop import CHECK_CURRENT, CONTINUE, NEED_NOISE, LoopParts, cheap_optimisation, compiled_loop
+from afc_mujoco.kernel.mujoco_c import timers_off
 from afc_mujoco.kernel.steps import drive, read_sensors, state_within, within
 from afc_mujoco.sensors.chain import SensorChain
 from afc_mujoco.sim.metrics import (
@@ -190,13 +191,14 @@ class BatchRun:
         if progress is not None:
             observers.append(_Progress(progress, n, n_steps))
         k = 0
-        while k < n_steps:
-            last = min([n_steps - 1, *(observer.next_call(k) for observer in observers)])
-            if not kernel.run(k, last + 1):
-                break  # every arm is stopped: the rest would only step arms at rest
-            for observer in observers:
-                observer.after_step(last)
-            k = last + 1
+        with timers_off():  # MuJoCo's profiling clock: nearly half of a small batch's step, read by nobody
+            while k < n_steps:
+                last = min([n_steps - 1, *(observer.next_call(k) for observer in observers)])
+                if not kernel.run(k, last + 1):
+                    break  # every arm is stopped: the rest would only step arms at rest
+                for observer in observers:
+                    observer.after_step(last)
+                k = last + 1
         for observer in observers:
             observer.finish()
         return self._results(kernel.errors.accumulator(), kernel.diverged_step, kernel.peak_current(),
