@@ -6,6 +6,7 @@
 2. End to end: the command `afc-mujoco bench` (with its recording, and with --no-record) as a new
    process on each engine, against a new process that only loads the same model (saved as .mjb)
    and bare-steps the same work (`python -c "import mujoco; ..."`); interleaved, best of --repeats.
+   Bare stepping has MuJoCo's profiling timers off, as the closed loop has (`mujoco_c.timers_off`).
    The compiled engine's machine code comes from numba's cache (warmed first).
 3. Compilation: `afc-mujoco --engine compiled bench --no-record` with an empty cache folder (every
    loop compiled) against the same with the warm cache; the difference is the one-time compile.
@@ -31,6 +32,7 @@ import mujoco
 
 from afc_mujoco.controllers import AFCGains, PDGains
 from afc_mujoco.kernel.law import HAVE_NUMBA
+from afc_mujoco.kernel.mujoco_c import timers_off
 from afc_mujoco.paper.bench import bench_scenarios
 from afc_mujoco.sim.scenario import SimulationSettings
 from afc_mujoco.sim.simulation import BatchRun
@@ -38,7 +40,10 @@ from afc_mujoco.sim.simulation import BatchRun
 ENGINES = ("numpy", "compiled") if HAVE_NUMBA else ("numpy",)
 GOAL_END_TO_END = 1.2  # bench within 1.2x of a process that loads the model and bare-steps the same work
 BARE_PROCESS = """
-import sys, mujoco
+import ctypes, sys, mujoco
+from pathlib import Path
+library = ctypes.CDLL(str(sorted(Path(mujoco.__file__).parent.glob("libmujoco.so*"))[0]))
+ctypes.c_void_p.in_dll(library, "mjcb_time").value = None  # MuJoCo's profiling timers off, as in afc-mujoco's loop
 model = mujoco.MjModel.from_binary_path(sys.argv[1])
 data = mujoco.MjData(model)
 mujoco.mj_forward(model, data)
@@ -62,10 +67,11 @@ def in_process(repeats: int) -> dict[str, object]:
         model = run.batch.model
         data = mujoco.MjData(model)
         mujoco.mj_forward(model, data)
-        start = time.perf_counter()
-        for _ in range(n_steps):
-            mujoco.mj_step(model, data)
-        bare.append(time.perf_counter() - start)
+        with timers_off():  # as in the closed loop
+            start = time.perf_counter()
+            for _ in range(n_steps):
+                mujoco.mj_step(model, data)
+            bare.append(time.perf_counter() - start)
     arm_steps = n_arms * n_steps
     return {
         "bench_simulation_s": {engine: min(t) for engine, t in closed.items()},
@@ -103,7 +109,7 @@ def end_to_end(repeats: int, folder: Path) -> dict[str, object]:
         "wall_s": best,
         "spread_s": {name: [min(t), max(t)] for name, t in walls.items()},
         "over_bare_process": {name: best[name] / best["bare process"] for name in variants},
-        "bare_command": "python -c '<load bench.mjb, mj_forward, 10,000 x mj_step>'",
+        "bare_command": "python -c '<load bench.mjb, profiling timers off, mj_forward, 10,000 x mj_step>'",
     }
 
 

@@ -6,9 +6,10 @@ the three-link arm, whose stable range ends at c = 0.32) stepped by `BatchRun.ru
 (numpy; compiled, with numba), against bare stepping of the same compiled batch: same start state
 (on the path, with the path's joint velocity), same constant disturbances, zero control, joint
 limits off (the controlled arm never reaches them; an uncontrolled PUMA would fall onto them and
-pay for constraints the closed loop never has), nothing else in the loop. Bare stepping is timed
-twice: `mj_step` called from Python (the baseline the goals name) and from a compiled loop (what
-MuJoCo alone costs). A third ceiling, "MuJoCo's share", runs every MuJoCo call the closed loop
+pay for constraints the closed loop never has), MuJoCo's profiling timers off as in the closed loop
+(`mujoco_c.timers_off`), nothing else in the loop. Bare stepping is timed twice: `mj_step` called
+from Python (the baseline the goals name) and from a compiled loop (what MuJoCo alone costs); and
+once more as the bindings step by default, timers on ("bare_timed", for comparison only). A third ceiling, "MuJoCo's share", runs every MuJoCo call the closed loop
 makes (`mj_step`, or for AFC the split step the compiled loop takes so that AFC reads H from the
 plant: `mj_step1`, `mj_forwardSkip` from the velocity stage, `mj_checkAcc`, `mj_RungeKutta`; for
 arms without the closed form, `mj_kinematics` for the tip) from a compiled loop with nothing in
@@ -29,6 +30,7 @@ processes, also end to end. Interleaved, best of min(repeats, 2).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import multiprocessing
 import os
@@ -45,6 +47,7 @@ from afc_mujoco.arms.reference import closed_form_for
 from afc_mujoco.controllers import AFCGains, PDGains
 from afc_mujoco.disturbances import DisturbanceSet
 from afc_mujoco.kernel.law import ENGINE_VARIABLE, HAVE_NUMBA
+from afc_mujoco.kernel.mujoco_c import timers_off
 from afc_mujoco.paper.table import PAPER_DISTURBANCES
 from afc_mujoco.sim.scenario import Scenario, SimulationSettings
 from afc_mujoco.sim.simulation import BatchRun
@@ -116,31 +119,34 @@ def _bare_start(run: BatchRun) -> tuple[mujoco.MjModel, mujoco.MjData]:
     return model, data
 
 
-def bare_step_time(run: BatchRun) -> float:
-    """Seconds of n_steps bare mj_step from Python of run's compiled batch (same start, constant disturbances)."""
+def bare_step_time(run: BatchRun, *, timed: bool = False) -> float:
+    """Seconds of n_steps bare mj_step from Python of run's compiled batch (same start, constant disturbances),
+    MuJoCo's profiling timers off as in the closed loop, or on (timed: as the bindings step by default)."""
     model, data = _bare_start(run)
-    start = time.perf_counter()
-    for _ in range(run.settings.n_steps):
-        mujoco.mj_step(model, data)
-    elapsed = time.perf_counter() - start
+    with contextlib.nullcontext() if timed else timers_off():
+        start = time.perf_counter()
+        for _ in range(run.settings.n_steps):
+            mujoco.mj_step(model, data)
+        elapsed = time.perf_counter() - start
     model.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_LIMIT)
     return elapsed
 
 
 def compiled_ceilings(run: BatchRun, controller: str) -> tuple[float, float]:
     """Seconds of bare mj_step from a compiled loop, and of every MuJoCo call the closed loop makes."""
-    model, data = _bare_start(run)
-    _steps(model._address, data._address, 2)
-    start = time.perf_counter()
-    _steps(model._address, data._address, run.settings.n_steps)
-    bare = time.perf_counter() - start
-    model, data = _bare_start(run)
-    tip = closed_form_for(run.arm, run.scenarios[0].followed) is None
-    arguments = (model._address, data._address, controller == "afc", tip)
-    _mujoco_share(*arguments, 2)
-    start = time.perf_counter()
-    _mujoco_share(*arguments, run.settings.n_steps)
-    share = time.perf_counter() - start
+    with timers_off():
+        model, data = _bare_start(run)
+        _steps(model._address, data._address, 2)
+        start = time.perf_counter()
+        _steps(model._address, data._address, run.settings.n_steps)
+        bare = time.perf_counter() - start
+        model, data = _bare_start(run)
+        tip = closed_form_for(run.arm, run.scenarios[0].followed) is None
+        arguments = (model._address, data._address, controller == "afc", tip)
+        _mujoco_share(*arguments, 2)
+        start = time.perf_counter()
+        _mujoco_share(*arguments, run.settings.n_steps)
+        share = time.perf_counter() - start
     model.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_LIMIT)
     return bare, share
 
@@ -149,7 +155,8 @@ def per_batch(sizes: list[int], repeats: int, quick: bool, arm: Arm, controller:
     rows: list[dict[str, object]] = []
     for n in sizes:
         n_steps = int(min(20_000, max(1_000, 500_000 // n)) // (4 if quick else 1))
-        times: dict[str, list[float]] = {name: [] for name in (*ENGINES, "bare", "bare_compiled", "mujoco_share")}
+        times: dict[str, list[float]] = {name: [] for name in (*ENGINES, "bare", "bare_compiled", "mujoco_share",
+                                                                  "bare_timed")}
         if HAVE_NUMBA:  # compile (or load from the cache) before timing: compile time is bench_speed.py's
             BatchRun(batch_scenarios(n, 10, arm, controller), engine="compiled").run()
         for _ in range(repeats):
@@ -162,6 +169,7 @@ def per_batch(sizes: list[int], repeats: int, quick: bool, arm: Arm, controller:
                 if not all(r.stable for r in results):  # a batch whose arms stop early would time nothing
                     raise SystemExit(f"{controller} on {arm.name} at {n} arms: not every scenario is stable")
             times["bare"].append(bare_step_time(run))
+            times["bare_timed"].append(bare_step_time(run, timed=True))
             if HAVE_NUMBA:
                 bare_compiled, share = compiled_ceilings(run, controller)
                 times["bare_compiled"].append(bare_compiled)
@@ -171,6 +179,7 @@ def per_batch(sizes: list[int], repeats: int, quick: bool, arm: Arm, controller:
         row: dict[str, object] = {"arm": arm.name, "controller": controller, "arms": n, "steps": n_steps,
                                   "us_per_arm_step": us}
         row["over_bare"] = {engine: us["bare"] / us[engine] for engine in ENGINES}
+        row["over_bare_timed"] = {engine: us["bare_timed"] / us[engine] for engine in ENGINES}
         if HAVE_NUMBA:
             row["compiled_over_bare_compiled"] = us["bare_compiled"] / us["compiled"]
             row["compiled_over_mujoco_share"] = us["mujoco_share"] / us["compiled"]
