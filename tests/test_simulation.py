@@ -75,6 +75,22 @@ def test_mujocos_profiling_timers_are_off_while_a_batch_runs_and_on_again_after(
     assert again.timer[mujoco.mjtTimer.mjTIMER_STEP].duration > 0
 
 
+def test_overlapping_runs_in_threads_give_mujocos_clock_back_once_the_last_ends():
+    """timers_off blocks that overlap (two batches in two threads, as a threaded Dask worker may run them)
+    in any order of leaving: the clock is off while any runs, and the one the process had comes back."""
+    from afc_mujoco.kernel.mujoco_c import _TIME_CALLBACK, timers_off
+
+    clock = _TIME_CALLBACK.value
+    assert clock is not None  # the bindings' clock
+    first, second = timers_off(), timers_off()
+    first.__enter__()
+    second.__enter__()
+    first.__exit__(None, None, None)  # the first to enter leaves first
+    assert _TIME_CALLBACK.value is None
+    second.__exit__(None, None, None)
+    assert _TIME_CALLBACK.value == clock
+
+
 def test_keep_traces_does_not_change_metrics():
     scenario = Scenario(controller=AFCGains(), disturbances=ALL, simulation=_settings(0.5))
     assert simulate([scenario])[0].metrics == simulate([scenario], keep_traces=True)[0].metrics

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -29,18 +30,33 @@ _LIBRARY = ctypes.CDLL(_PATH)
 _TIME_CALLBACK = ctypes.c_void_p.in_dll(_LIBRARY, "mjcb_time")  # MuJoCo's clock for its profiling timers
 
 
+class _Timers:
+    """How many timers_off blocks run (threads may overlap them), and the clock to set back after the last."""
+
+    lock = threading.Lock()
+    depth = 0
+    clock: int | None = None
+
+
 @contextlib.contextmanager
 def timers_off() -> Iterator[None]:
     """MuJoCo's profiling timers (`d.timer`) off while the block runs, as they are in MuJoCo's C library
     until a program sets `mjcb_time`: the Python bindings set it to a clock whose two readings per stage
     cost 45 % of a one-arm RK4 `mj_step` on the machine of 2026-12-21 (8.5 µs against 4.7 µs). Nothing
-    here reads the timers, and no number depends on them; the clock is set back after the block."""
-    clock = _TIME_CALLBACK.value
-    _TIME_CALLBACK.value = None
+    here reads the timers, and no number depends on them. `mjcb_time` is one for the process: the first
+    block to enter turns the clock off, the last to leave (of blocks overlapping in threads) sets it back."""
+    with _Timers.lock:
+        if _Timers.depth == 0:
+            _Timers.clock = _TIME_CALLBACK.value
+            _TIME_CALLBACK.value = None
+        _Timers.depth += 1
     try:
         yield
     finally:
-        _TIME_CALLBACK.value = clock
+        with _Timers.lock:
+            _Timers.depth -= 1
+            if _Timers.depth == 0:
+                _TIME_CALLBACK.value = _Timers.clock
 
 
 class CFunction:
