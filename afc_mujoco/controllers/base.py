@@ -6,7 +6,8 @@ per-arm parameters. At each control instant it sees only what a real arm offers,
 the `ReferenceSample` at that instant, and, if it asks for one, a `DynamicsModel` that MuJoCo
 evaluates on the controller's own MjData at the *measured* state, from the plant's model or the
 nominal MJCF. It returns motor currents [A] (the motor makes the joint torque Kt·I). It never
-sees the disturbance nor the simulated arm's MjData.
+sees the disturbance nor the simulated arm's state (H at the measured angles may be read from the
+simulated arm's step where those angles are its own, bit for bit: `controllers/dynamics.py`).
 
 To add a controller: one module with a `Parameters` dataclass (see `afc_mujoco.parameters`) and
 a `Controller` subclass decorated with `@CONTROLLERS.register`; see `pd.py`, the shortest.

@@ -1,7 +1,7 @@
 """The controller's dynamics, computed by MuJoCo on an MjData the controller owns.
 
 The controller evaluates H(q), the bias C(q, q̇)q̇ (+ gravity) and inverse dynamics at the
-*measured* state and never reads the simulated arm's state. Its model is the simulated arm
+*measured* state, never at the simulated arm's (but see below for H). Its model is the simulated arm
 itself ("plant", the paper's assumption) or a nominal arm that may differ from it ("nominal").
 Passive forces (springs, damping) and friction are not part of the rigid-body model it sees.
 

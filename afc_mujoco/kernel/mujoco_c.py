@@ -42,7 +42,8 @@ class _Timers:
 def timers_off() -> Iterator[None]:
     """MuJoCo's profiling timers (`d.timer`) off while the block runs, as they are in MuJoCo's C library
     until a program sets `mjcb_time`: the Python bindings set it to a clock whose two readings per stage
-    cost 45 % of a one-arm RK4 `mj_step` on the machine of 2026-12-21 (8.5 µs against 4.7 µs). Nothing
+    cost 45 % of a one-arm RK4 `mj_step` on the machine of 2026-12-21 (8.3 µs against 4.7 µs in
+    `benchmarks/throughput.py`: bare_timed against bare). Nothing
     here reads the timers, and no number depends on them. `mjcb_time` is one for the process: the first
     block to enter turns the clock off, the last to leave (of blocks overlapping in threads) sets it back."""
     with _Timers.lock:
