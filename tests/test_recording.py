@@ -635,13 +635,42 @@ def test_a_process_started_early_is_the_first_recordings_and_one_never_used_is_k
     with stream.StreamedRecording(tmp_path / RECORDING_FILE, scenarios, command="test", keep_process=False) as streamed:
         assert streamed._process is early and process.RecordingProcess.idle == []
         streamed.finish(simulate(scenarios, on_block=streamed.add))
-    assert early.popen.poll() == 0
+    # told to exit after its recording, it is not waited for, and ends on its own once its file is complete
+    assert early in process.RecordingProcess.exiting or early.popen.poll() == 0
+    assert early.popen.wait(timeout=10) == 0
+    process.RecordingProcess.reap_released()
+    assert early not in process.RecordingProcess.exiting
     assert read_recording(tmp_path / RECORDING_FILE).time_range_s == (0.0, pytest.approx(DURATION_S))
     process.RecordingProcess.start_early()
     (unused,) = process.RecordingProcess.idle
     started = time.monotonic()
     process.stop_idle_processes()  # what happens when the command fails before it records
     assert unused.popen.poll() == -signal.SIGKILL and time.monotonic() - started < 1.0  # not waited for
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_setaffinity") or len(os.sched_getaffinity(0)) < 2,
+                    reason="needs two cores and Linux's affinity calls")
+def test_the_recording_process_sets_the_cores_of_every_thread_it_has() -> None:
+    every = frozenset(os.sched_getaffinity(0))
+    started, done = threading.Event(), threading.Event()
+
+    def waiting() -> None:
+        started.set()
+        done.wait(10)
+
+    thread = threading.Thread(target=waiting)  # one started before, as rerun's file writer is
+    thread.start()
+    started.wait(10)
+    one = frozenset([min(every)])
+    try:
+        stream._run_on(one)
+        assert os.sched_getaffinity(0) == one and os.sched_getaffinity(thread.native_id) == one
+        stream._run_on(every)
+        assert os.sched_getaffinity(0) == every and os.sched_getaffinity(thread.native_id) == every
+    finally:
+        os.sched_setaffinity(0, every)
+        done.set()
+        thread.join()
 
 
 @pytest.mark.parametrize(("argv", "records"), [

@@ -34,6 +34,7 @@ class RecordingProcess:
     """A recording process (`_serve`), and the file its stderr goes to, for the error messages."""
 
     idle: list[RecordingProcess] = []  # at most one, waiting for its next recording
+    exiting: list[RecordingProcess] = []  # released: ending on their own, reaped once they have
     FORKS = sys.platform == "linux"  # where a process may be forked (if `ForkedServe.possible` then)
 
     def __init__(self) -> None:
@@ -94,22 +95,39 @@ class RecordingProcess:
             last = next((line for line in reversed(lines) if line), None)
             return "error", f"the recording process ended with exit code {code}" + (f": {last}" if last else "")
 
+    def release(self) -> None:
+        """Let this process, whose recording finished and which was told to exit after it, end on its
+        own: its file is complete, so nothing here waits for its exit (about 10 ms, as rerun's memory
+        is freed); it is reaped later (`reap_released`)."""
+        self._close_pipes()
+        self.stderr.close()
+        self.exiting.append(self)
+        self.reap_released()
+
+    @classmethod
+    def reap_released(cls) -> None:
+        """Reap the released processes that have ended, without waiting for the others."""
+        cls.exiting[:] = [process for process in cls.exiting if process.popen.poll() is None]
+
     def stop(self, *, kill: bool) -> None:
         """End the process (killed, or told by the end of its input) and reap it."""
         if kill and self.popen.poll() is None:
             self.popen.kill()
-        for pipe in (self.popen.stdin, self.popen.stdout):
-            try:
-                if pipe:
-                    pipe.close()
-            except OSError:
-                pass
+        self._close_pipes()
         try:
             self.popen.wait(timeout=None if kill else 10.0)
         except subprocess.TimeoutExpired:
             self.popen.kill()
             self.popen.wait()
         self.stderr.close()
+
+    def _close_pipes(self) -> None:
+        for pipe in (self.popen.stdin, self.popen.stdout):
+            try:
+                if pipe:
+                    pipe.close()
+            except OSError:
+                pass
 
 
 class ForkedServe:
@@ -204,7 +222,9 @@ def _serve_forked(inbox: int, reply: int, stderr: int) -> None:
 
 @atexit.register
 def stop_idle_processes() -> None:
-    """At exit: stop the kept processes (killed if never handed a recording: it may still be importing)."""
+    """At exit: stop the kept processes (killed if never handed a recording: it may still be importing);
+    those released end on their own."""
     while RecordingProcess.idle:
         process = RecordingProcess.idle.pop()
         process.stop(kill=not process.recorded)
+    RecordingProcess.reap_released()
