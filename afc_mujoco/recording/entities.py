@@ -233,7 +233,8 @@ def plant_inertia_diagonal(scenario: Scenario, q: np.ndarray) -> np.ndarray:
 def inertia_diagonal_of(arm: Arm, payload_mass_kg: float) -> Callable[[np.ndarray], np.ndarray]:
     """diag(H) of an arm with this payload [kg], vectorised over poses: the planar two-link fit where it
     holds (`PlanarInertiaDiagonal`), else MuJoCo's on a batch of the arm (`BatchDynamics`)."""
-    return PlanarInertiaDiagonal.of(arm, payload_mass_kg) or batch_dynamics(arm, payload_mass_kg, None).inertia_diagonal
+    fit = PlanarInertiaDiagonal.of(arm, payload_mass_kg)
+    return fit or batch_dynamics(arm, payload_mass_kg, None, poses=BatchDynamics.ROW_POSES).inertia_diagonal
 
 
 def reference_range(scenario: Scenario, entity: str, joint: int | None = None) -> tuple[float, float] | None:
@@ -262,12 +263,14 @@ def reference_range(scenario: Scenario, entity: str, joint: int | None = None) -
     return float(picked.min()), float(picked.max())
 
 
-def batch_dynamics(arm: Arm, payload_mass_kg: float, gravity_m_s2: tuple[float, ...] | None) -> BatchDynamics:
+def batch_dynamics(arm: Arm, payload_mass_kg: float, gravity_m_s2: tuple[float, ...] | None, *,
+                   poses: int | None = None) -> BatchDynamics:
     """The arm's `BatchDynamics` with this payload [kg] and gravity [m/s^2] (None: the MJCF's), one per
-    distinct gravity (the MJCF's, asked for by value, is the same batch: each costs a model compilation)."""
+    distinct gravity (the MJCF's, asked for by value, is the same batch: each costs a model compilation)
+    and number of poses (default `BatchDynamics.FEW_POSES`: for a few hundred states at most)."""
     if gravity_m_s2 is not None and tuple(gravity_m_s2) == _mjcf_gravity(arm):
         gravity_m_s2 = None
-    return _batch_dynamics(arm, payload_mass_kg, gravity_m_s2)
+    return _batch_dynamics(arm, payload_mass_kg, gravity_m_s2, poses or BatchDynamics.FEW_POSES)
 
 
 @lru_cache(maxsize=8)
@@ -276,19 +279,26 @@ def _mjcf_gravity(arm: Arm) -> tuple[float, ...]:
 
 
 @lru_cache(maxsize=8)
-def _batch_dynamics(arm: Arm, payload_mass_kg: float, gravity_m_s2: tuple[float, ...] | None) -> BatchDynamics:
-    return BatchDynamics(arm, payload_mass_kg, gravity_m_s2)
+def _batch_dynamics(arm: Arm, payload_mass_kg: float, gravity_m_s2: tuple[float, ...] | None,
+                    poses: int) -> BatchDynamics:
+    return BatchDynamics(arm, payload_mass_kg, gravity_m_s2, poses)
 
 
 class BatchDynamics:
-    """An arm's rigid-body dynamics at many states as MuJoCo computes them (`DynamicsModel`), POSES
-    states per call on a batch of POSES copies of the arm: diag(H) and inverse dynamics."""
+    """An arm's rigid-body dynamics at many states as MuJoCo computes them (`DynamicsModel`), `poses`
+    states per call on a batch of that many copies of the arm: diag(H) and inverse dynamics.
 
-    POSES = 32
+    Compiling the batch costs about 2 ms of CPU per copy, a diag(H) call about 15 µs plus 0.7 µs per pose
+    (the paper's arm, this machine): few poses for states looked at once, more for every row of a recording."""
 
-    def __init__(self, arm: Arm, payload_mass_kg: float, gravity_m_s2: tuple[float, ...] | None) -> None:
+    FEW_POSES = 8  # a fit at six poses, the ranges at RANGE_STEPS states: compiled in 15 ms, not 75
+    ROW_POSES = 32  # diag(H) at every recorded row of an arm without the closed-form fit
+
+    def __init__(self, arm: Arm, payload_mass_kg: float, gravity_m_s2: tuple[float, ...] | None,
+                 poses: int = FEW_POSES) -> None:
         model = arm.load_model()
-        batch = build_batch([ArmVariant(payload_mass_kg=payload_mass_kg)] * self.POSES, timestep_s=model.opt.timestep,
+        self.poses = poses
+        batch = build_batch([ArmVariant(payload_mass_kg=payload_mass_kg)] * poses, timestep_s=model.opt.timestep,
                             integrator=model.opt.integrator, gravity_m_s2=gravity_m_s2, arm=arm)
         self.dynamics = DynamicsModel(batch, slice(None))
         self.n_joints = batch.n_joints
@@ -302,12 +312,12 @@ class BatchDynamics:
         return self._each(self.dynamics.inverse_dynamics, q, qd, qdd)
 
     def _each(self, evaluate: Callable[..., np.ndarray], *states: np.ndarray) -> np.ndarray:
-        """evaluate's (POSES, joints) result of POSES rows of each state at a time, for every row (..., joints)."""
+        """evaluate's (poses, joints) result of `poses` rows of each state at a time, for every row (..., joints)."""
         flat = [np.asarray(x, dtype=float).reshape(-1, self.n_joints) for x in states]
         out = np.empty_like(flat[0])
-        rows = [np.zeros((self.POSES, self.n_joints)) for _ in states]
-        for start in range(0, len(out), self.POSES):
-            count = len(out[start:start + self.POSES])
+        rows = [np.zeros((self.poses, self.n_joints)) for _ in states]
+        for start in range(0, len(out), self.poses):
+            count = len(out[start:start + self.poses])
             for buffer, x in zip(rows, flat, strict=True):
                 buffer[:count] = x[start:start + count]
             out[start:start + count] = evaluate(*rows)[:count]
