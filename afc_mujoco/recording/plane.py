@@ -98,6 +98,7 @@ def file_bounds(scenarios: Sequence[Scenario]) -> PlaneBounds:
     return plane_bounds(scenarios[0], legend_rows=1 + len({s.controller_name for s in scenarios}))
 
 
+@lru_cache(maxsize=8)  # the layout asks for a file's bounds once per column of views
 def plane_bounds(scenario: Scenario, margin_m: float = 0.05, legend_rows: int = 0) -> PlaneBounds:
     """The arm's whole reach along the scenario's path, in its plane: every joint's axis point and
     the end point along the desired motion over the run and at least one period of the path, with
