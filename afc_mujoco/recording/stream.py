@@ -289,8 +289,9 @@ def _write_stream(header: dict[str, Any], inbox: queue.SimpleQueue) -> tuple[str
                     continue  # a backlog (say, while rerun was imported): one pass for all of it
                 # Each pass costs a call per entity: join blocks until they are as many rows as are
                 # still to come (a few passes in all), so that the last pass before the end is done
-                # long before it, and the end is left with only the last block. The first block goes
-                # at once: its pass also pays each entity's first costs (its style), while there is time.
+                # before it, and the end is left with only the last block (where the process keeps up:
+                # beside the compiled engine on two cores it falls behind by a few thousand rows). The
+                # first block goes at once: its pass also pays each entity's first costs (its style).
                 if pending[0]["start"] > 0 and received - pending[0]["start"] < rows - received:
                     continue
                 log.rows(TraceRows.of_blocks(pending, scenarios))  # rerun's file writer writes them meanwhile
