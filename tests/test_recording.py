@@ -648,31 +648,6 @@ def test_a_process_started_early_is_the_first_recordings_and_one_never_used_is_k
     assert unused.popen.poll() == -signal.SIGKILL and time.monotonic() - started < 1.0  # not waited for
 
 
-@pytest.mark.skipif(not hasattr(os, "sched_setaffinity") or len(os.sched_getaffinity(0)) < 2,
-                    reason="needs two cores and Linux's affinity calls")
-def test_the_recording_process_sets_the_cores_of_every_thread_it_has() -> None:
-    every = frozenset(os.sched_getaffinity(0))
-    started, done = threading.Event(), threading.Event()
-
-    def waiting() -> None:
-        started.set()
-        done.wait(10)
-
-    thread = threading.Thread(target=waiting)  # one started before, as rerun's file writer is
-    thread.start()
-    started.wait(10)
-    one = frozenset([min(every)])
-    try:
-        stream._run_on(one)
-        assert os.sched_getaffinity(0) == one and os.sched_getaffinity(thread.native_id) == one
-        stream._run_on(every)
-        assert os.sched_getaffinity(0) == every and os.sched_getaffinity(thread.native_id) == every
-    finally:
-        os.sched_setaffinity(0, every)
-        done.set()
-        thread.join()
-
-
 @pytest.mark.parametrize(("argv", "records"), [
     (["bench"], True), (["--engine", "numpy", "run", "--duration", "1"], True), (["--engine=compiled", "bench"], True),
     (["bench", "--no-record"], False), (["run", "--help"], False), (["report", "bench"], False),

@@ -11,7 +11,6 @@ import queue
 import sys
 import threading
 from collections.abc import Callable, Sequence
-from functools import cache
 from pathlib import Path
 from typing import Any
 
@@ -209,39 +208,16 @@ def _off_the_parents_core() -> None:
     program on the second core, the recording would fall behind and the end would wait for it.
     Linux only, and only where there is a core to spare.
     """
+    if not hasattr(os, "sched_setaffinity"):
+        return
     try:
-        every = _every_core()
+        allowed = os.sched_getaffinity(0)
         with open(f"/proc/{os.getppid()}/stat") as stat:  # field 39: the core it last ran on
             parent_core = int(stat.read().rsplit(")", 1)[1].split()[36])
-        if every - {parent_core}:
-            _run_on(every - {parent_core})
-    except (OSError, ValueError, IndexError, AttributeError):  # no sched_getaffinity outside Linux
+        if allowed - {parent_core}:
+            os.sched_setaffinity(0, allowed - {parent_core})
+    except (OSError, ValueError, IndexError):
         pass  # only an optimisation
-
-
-def _on_every_core() -> None:
-    """Let every thread of this process run on the parent's core too: once the last rows are here,
-    the parent only waits for the file, and rerun's file writer can work beside this thread."""
-    try:
-        _run_on(_every_core())
-    except (OSError, AttributeError):
-        pass  # only an optimisation
-
-
-@cache
-def _every_core() -> frozenset[int]:
-    """The cores this process may run on, as it started (asked before `_off_the_parents_core` narrows them)."""
-    return frozenset(os.sched_getaffinity(0))
-
-
-def _run_on(cores: frozenset[int]) -> None:
-    """Set the cores of every thread of this process (Linux lists them in /proc/self/task); threads
-    started later inherit those of the thread that starts them."""
-    for task in os.listdir("/proc/self/task"):
-        try:
-            os.sched_setaffinity(int(task), cores)
-        except OSError:  # a thread that ended meanwhile
-            pass
 
 
 def _receive(source: Any, inbox: queue.SimpleQueue) -> None:
@@ -257,7 +233,7 @@ def _write_stream(header: dict[str, Any], inbox: queue.SimpleQueue) -> tuple[str
     """One recording from its "start" header to its "end": the outcome, or None if the input ended."""
     import rerun as rr
 
-    _off_the_parents_core()  # again (the last one ended on every core; its parent may have moved)
+    _off_the_parents_core()  # again: a kept process's parent may have moved; rerun's new threads follow
     rec = rr.RecordingStream(APPLICATION_ID)
     watch = FileWriterWatch()
     try:
@@ -282,9 +258,6 @@ def _write_stream(header: dict[str, Any], inbox: queue.SimpleQueue) -> tuple[str
             kind, payload = message
             if kind == "rows":
                 pending.append(payload)
-                received = payload["start"] + len(payload["time_s"])
-                if received == rows:
-                    _on_every_core()  # the simulation has ended: its core is free
                 if not inbox.empty():
                     continue  # a backlog (say, while rerun was imported): one pass for all of it
                 # Each pass costs a call per entity: join blocks until they are as many rows as are
@@ -292,10 +265,16 @@ def _write_stream(header: dict[str, Any], inbox: queue.SimpleQueue) -> tuple[str
                 # before it, and the end is left with only the last block (where the process keeps up:
                 # beside the compiled engine on two cores it falls behind by a few thousand rows). The
                 # first block goes at once: its pass also pays each entity's first costs (its style).
+                received = payload["start"] + len(payload["time_s"])
                 if pending[0]["start"] > 0 and received - pending[0]["start"] < rows - received:
                     continue
-                log.rows(TraceRows.of_blocks(pending, scenarios))  # rerun's file writer writes them meanwhile
+                log.rows(TraceRows.of_blocks(pending, scenarios))
                 pending = []
+                if received == rows:
+                    continue  # the last rows: the end follows at once, and the disconnect flushes
+                if not watch.call(rec.flush):
+                    return "error", INCOMPLETE
+                _write_back(written.fileno())
             elif kind == "end":
                 if pending:
                     log.rows(TraceRows.of_blocks(pending, scenarios))
@@ -306,3 +285,17 @@ def _write_stream(header: dict[str, Any], inbox: queue.SimpleQueue) -> tuple[str
                 if not watch.call(rec.disconnect) or not ends_with_footer(written.fileno()):
                     return "error", INCOMPLETE
                 return "ok", None
+
+
+def _write_back(fd: int) -> None:
+    """Have the kernel write out what the file holds so far, while the simulation runs.
+
+    Renaming a file over an existing one makes ext4 start writing out all of the new file first
+    (about 10 ms for 18 MB, at the very end); written out pass by pass, little is left by then.
+    """
+    try:
+        (os.fdatasync if hasattr(os, "fdatasync") else os.fsync)(fd)
+    except OSError:
+        pass  # only an optimisation
+
+
