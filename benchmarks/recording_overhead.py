@@ -17,7 +17,11 @@
    (the median difference of the CPU times). No recording can cost less than this on a machine
    whose cores slow each other down: it is what the second core costs, not what rerun does.
 
-The overhead is median(recorded) / median(not recorded) − 1. The machine is shared: a pair during
+The overhead is the median over the pairs of recorded / not recorded − 1. The two runs of a pair
+run back to back (which goes first alternates), so that a change of the shared host's speed from
+one pair to the next cancels out (within one run of 2026-12-22 the plain command took 1.5 to 4.1 s);
+median(recorded) / median(not recorded) − 1, which mixes pairs, is reported beside it
+(overhead_ratio_of_medians), with the ratio of the minima. The machine is shared: a pair during
 which other processes used more than FOREIGN_CPU_S of CPU (/proc/stat's busy time less this
 process's and its children's) is measured again, and how many were is in the result. The compiled
 engine's machine code comes from numba's cache, warmed by a first command of each kind.
@@ -113,7 +117,10 @@ class Pairs:
 
     def summary(self) -> dict[str, object]:
         plain, recorded = self.median(False), self.median(True)
-        return {"plain_s": plain, "recorded_s": recorded, "overhead_ratio": recorded / plain - 1,
+        pairs = zip(self.runs[False], self.runs[True], strict=True)
+        return {"plain_s": plain, "recorded_s": recorded,
+                "overhead_ratio": statistics.median(r[0] / p[0] - 1 for p, r in pairs),
+                "overhead_ratio_of_medians": recorded / plain - 1,
                 "overhead_ratio_of_minima": min(t[0] for t in self.runs[True]) / min(t[0] for t in self.runs[False]) - 1,
                 "plain_runs_s": [round(t[0], 4) for t in self.runs[False]],
                 "recorded_runs_s": [round(t[0], 4) for t in self.runs[True]],
@@ -219,7 +226,8 @@ def main() -> None:
     for engine, measured in engines.items():
         e2e, one, floor = measured["end_to_end"], measured["in_process"], measured["floor"]
         print(f"{engine}: end to end {e2e['plain_s']:.3f} s -> {e2e['recorded_s']:.3f} s, "
-              f"overhead {100 * e2e['overhead_ratio']:.1f} % (CPU {e2e['plain_cpu_s']:.2f} s -> "
+              f"overhead {100 * e2e['overhead_ratio']:.1f} % (of the medians "
+              f"{100 * e2e['overhead_ratio_of_medians']:.1f} %; CPU {e2e['plain_cpu_s']:.2f} s -> "
               f"{e2e['recorded_cpu_s']:.2f} s); floor {100 * floor['overhead_ratio']:.1f} % (beside "
               f"{floor['burnt_cpu_s']:.2f} s of CPU burnt); in one process {one['plain_s']:.3f} s -> "
               f"{one['recorded_s']:.3f} s, {100 * one['overhead_ratio']:.1f} % (simulation "
