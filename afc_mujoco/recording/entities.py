@@ -123,6 +123,8 @@ REFERENCE_PATHS = (f"{REFERENCE}/arm", f"{REFERENCE}/plane/desired", f"{REFERENC
 # Draw order in the plane (higher on top): the desired path, then the paths, the arms, the legend.
 PLANE_DRAW_ORDER = {"desired": 10.0, "actual": 20.0, "arm": 40.0, "legend": 60.0}
 RANGE_STEPS = 1000  # steps of the run (at most) at which `reference_range` looks
+FEW_POSES = 8  # copies of the arm in a `BatchDynamics` for states looked at once (a fit, the ranges)
+ROW_POSES = 32  # and for diag(H) at every recorded row of an arm without the closed-form fit
 
 
 def case_path(scenario: Scenario) -> str:
@@ -234,7 +236,7 @@ def inertia_diagonal_of(arm: Arm, payload_mass_kg: float) -> Callable[[np.ndarra
     """diag(H) of an arm with this payload [kg], vectorised over poses: the planar two-link fit where it
     holds (`PlanarInertiaDiagonal`), else MuJoCo's on a batch of the arm (`BatchDynamics`)."""
     fit = PlanarInertiaDiagonal.of(arm, payload_mass_kg)
-    return fit or batch_dynamics(arm, payload_mass_kg, None, poses=BatchDynamics.ROW_POSES).inertia_diagonal
+    return fit or batch_dynamics(arm, payload_mass_kg, None, poses=ROW_POSES).inertia_diagonal
 
 
 def reference_range(scenario: Scenario, entity: str, joint: int | None = None) -> tuple[float, float] | None:
@@ -264,13 +266,13 @@ def reference_range(scenario: Scenario, entity: str, joint: int | None = None) -
 
 
 def batch_dynamics(arm: Arm, payload_mass_kg: float, gravity_m_s2: tuple[float, ...] | None, *,
-                   poses: int | None = None) -> BatchDynamics:
+                   poses: int = FEW_POSES) -> BatchDynamics:
     """The arm's `BatchDynamics` with this payload [kg] and gravity [m/s^2] (None: the MJCF's), one per
     distinct gravity (the MJCF's, asked for by value, is the same batch: each costs a model compilation)
-    and number of poses (default `BatchDynamics.FEW_POSES`: for a few hundred states at most)."""
+    and number of poses."""
     if gravity_m_s2 is not None and tuple(gravity_m_s2) == _mjcf_gravity(arm):
         gravity_m_s2 = None
-    return _batch_dynamics(arm, payload_mass_kg, gravity_m_s2, poses or BatchDynamics.FEW_POSES)
+    return _batch_dynamics(arm, payload_mass_kg, gravity_m_s2, poses)
 
 
 @lru_cache(maxsize=8)
@@ -288,14 +290,11 @@ class BatchDynamics:
     """An arm's rigid-body dynamics at many states as MuJoCo computes them (`DynamicsModel`), `poses`
     states per call on a batch of that many copies of the arm: diag(H) and inverse dynamics.
 
-    Compiling the batch costs about 2 ms of CPU per copy, a diag(H) call about 15 µs plus 0.7 µs per pose
-    (the paper's arm, this machine): few poses for states looked at once, more for every row of a recording."""
-
-    FEW_POSES = 8  # a fit at six poses, the ranges at RANGE_STEPS states: compiled in 15 ms, not 75
-    ROW_POSES = 32  # diag(H) at every recorded row of an arm without the closed-form fit
+    Compiling the batch costs in proportion to its copies, while a call costs mostly its fixed part:
+    few copies for states looked at once, more for every row of a recording."""
 
     def __init__(self, arm: Arm, payload_mass_kg: float, gravity_m_s2: tuple[float, ...] | None,
-                 poses: int = FEW_POSES) -> None:
+                 poses: int) -> None:
         model = arm.load_model()
         self.poses = poses
         batch = build_batch([ArmVariant(payload_mass_kg=payload_mass_kg)] * poses, timestep_s=model.opt.timestep,
