@@ -8,6 +8,7 @@
    and bare-steps the same work (`python -c "import mujoco; ..."`); interleaved, best of --repeats.
    Bare stepping has MuJoCo's profiling timers off, as the closed loop has (`mujoco_c.timers_off`).
    The compiled engine's machine code comes from numba's cache (warmed first).
+   The package's bytecode is written first, as an install writes it (`installed_bytecode`).
 3. Compilation: `afc-mujoco --engine compiled bench --no-record` with an empty cache folder (every
    loop compiled) against the same with the warm cache; the difference is the one-time compile.
 
@@ -29,6 +30,7 @@ import time
 from pathlib import Path
 
 import mujoco
+from installed_bytecode import compile_package
 
 from afc_mujoco.controllers import AFCGains, PDGains
 from afc_mujoco.kernel.law import HAVE_NUMBA
@@ -127,6 +129,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--json", type=Path, default=None, help="also write the result here")
     args = parser.parse_args()
+    bytecode = compile_package()  # the commands below then import it as from an installed package
     with tempfile.TemporaryDirectory() as temporary:
         folder = Path(temporary)
         result: dict[str, object] = {
@@ -135,6 +138,7 @@ def main() -> None:
                        f"mujoco {mujoco.__version__}",
             "repeats": args.repeats,
             "load_average_at_start": list(os.getloadavg()),
+            "package_bytecode_compiled_first": bytecode,
             "in_process": in_process(args.repeats),
             "end_to_end": end_to_end(args.repeats, folder),
         }

@@ -24,7 +24,8 @@ median(recorded) / median(not recorded) − 1, which mixes pairs, is reported be
 (overhead_ratio_of_medians), with the ratio of the minima. The machine is shared: a pair during
 which other processes used more than FOREIGN_CPU_S of CPU (/proc/stat's busy time less this
 process's and its children's) is measured again, and how many were is in the result. The compiled
-engine's machine code comes from numba's cache, warmed by a first command of each kind.
+engine's machine code comes from numba's cache, warmed by a first command of each kind; the
+package's bytecode is written first, as an install writes it (`installed_bytecode`).
 
     python benchmarks/recording_overhead.py [--cli 7] [--repeats 5] [--floor 7] [--engines numpy,compiled]
         [--json benchmarks/recording_overhead.json]
@@ -46,6 +47,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import mujoco
+from installed_bytecode import compile_package
 
 from afc_mujoco import __version__
 from afc_mujoco.controllers import AFCGains, PDGains
@@ -206,6 +208,7 @@ def main() -> None:
                         help="where to write the result (default: beside this script)")
     args = parser.parse_args()
 
+    bytecode = compile_package()  # the commands below then import it as from an installed package
     load_before = os.getloadavg()
     with tempfile.TemporaryDirectory() as folder:
         engines = {engine: engine_result(engine, Path(folder), args.cli, args.repeats, args.floor)
@@ -218,6 +221,7 @@ def main() -> None:
         "engines": engines,
         "import_rerun_s": statistics.median(float(i[0]) for i in imports),
         "foreign_cpu_limit_s": FOREIGN_CPU_S,
+        "package_bytecode_compiled_first": bytecode,
         "load_average_before": list(load_before),
         "versions": {"afc_mujoco": __version__, "mujoco": mujoco.__version__, "rerun": imports[0][1],
                      "python": platform.python_version()},
