@@ -12,7 +12,8 @@ from Python (the baseline the goals name) and from a compiled loop (what MuJoCo 
 once more as the bindings step by default, timers on ("bare_timed", for comparison only). A third ceiling, "MuJoCo's share", runs every MuJoCo call the closed loop
 makes (`mj_step`, or for AFC the split step the compiled loop takes so that AFC reads H from the
 plant: `mj_step1`, `mj_forwardSkip` from the velocity stage, `mj_checkAcc`, `mj_RungeKutta`; for
-arms without the closed form, `mj_kinematics` for the tip) from a compiled loop with nothing in
+arms without the closed form, `mj_kinematics` for the tip, except in the split step, where the next
+instant's `mj_step1` places it) from a compiled loop with nothing in
 between: the closed loop's limit. Repeats are interleaved and the best of each is kept; the machine is shared
 and noisy, so read the ratios. Compile time is not in these figures (the compiled loop is loaded
 from numba's cache; benchmarks/bench_speed.py reports compile and load times).
@@ -141,8 +142,9 @@ def compiled_ceilings(run: BatchRun, controller: str) -> tuple[float, float]:
         _steps(model._address, data._address, run.settings.n_steps)
         bare = time.perf_counter() - start
         model, data = _bare_start(run)
-        tip = closed_form_for(run.arm, run.scenarios[0].followed) is None
-        arguments = (model._address, data._address, controller == "afc", tip)
+        split = controller == "afc"  # the tip of an arm without the closed form: placed by the next mj_step1
+        tip = closed_form_for(run.arm, run.scenarios[0].followed) is None and not split
+        arguments = (model._address, data._address, split, tip)
         _mujoco_share(*arguments, 2)
         start = time.perf_counter()
         _mujoco_share(*arguments, run.settings.n_steps)

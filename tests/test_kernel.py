@@ -23,7 +23,9 @@ from afc_mujoco.controllers.base import Controller, Measurement, ReferenceSample
 from afc_mujoco.disturbances import DISTURBANCES
 from afc_mujoco.disturbances.payload import PayloadChange
 from afc_mujoco.kernel.law import EngineError
+from afc_mujoco.kernel.loop import CHECK_CURRENT, CHECK_MOTION, CHECK_STATE
 from afc_mujoco.sensors.settings import PRESETS, ActuatorSettings, SensorSettings
+from afc_mujoco.sim import simulation
 from afc_mujoco.sim.scenario import Scenario, SimulationSettings
 from afc_mujoco.sim.simulation import BatchRun, ScenarioResult
 
@@ -133,6 +135,41 @@ def test_a_general_arm_with_its_site_track_error_is_the_same():
     compiled, used = run(scenarios, "compiled")
     assert used == "compiled"
     assert_same(compiled, run(scenarios, "numpy")[0], exact=False)
+
+
+@pytest.mark.parametrize("substeps", [1, 2])
+def test_a_general_arm_in_the_split_step_takes_its_tip_from_the_next_instant_and_gives_the_numpy_bits(
+        monkeypatch, substeps):
+    """Where the step is split and the tip is MuJoCo's site, the compiled loop runs the next control instant's
+    mj_step1 right after the step and reads the tip it places (no mj_kinematics), once the state's speed and
+    angles pass the rules (mj_step1 would reset the whole batch on a non-finite state). Beside a stable AFC:
+    an arm that breaks the speed rule (c = 1.5, found before the tip), one that breaks the track-error rule
+    (PD with tiny gains sags off the path), one that breaks the current rule (kp = 1e9); every bit as the
+    numpy path's, with a 1 ms and a 2 ms control period."""
+    stops: list[int] = []
+    compile_loop = simulation.compiled_loop
+
+    def recording_stops(parts):
+        loop = compile_loop(parts)
+        assert parts.placed is not None
+
+        def run_steps(*arguments):
+            k, where = loop(*arguments)
+            stops.append(where)
+            return k, where
+        return run_steps
+
+    monkeypatch.setattr(simulation, "compiled_loop", recording_stops)
+    settings = SimulationSettings(duration_s=1.0, control_substeps=substeps)
+    arm = load_arm("three_link")
+    scenarios = [Scenario(arm=arm, controller=gains, simulation=settings)
+                 for gains in (AFCGains(c=0.25), AFCGains(c=1.5), PDGains(kp=0.01, kd=0.01), AFCGains(c=0.25, kp=1e9))]
+    compiled, used = run(scenarios, "compiled")
+    assert used == "compiled"
+    assert {CHECK_MOTION, CHECK_STATE, CHECK_CURRENT} <= set(stops)
+    numpy_path = run(scenarios, "numpy")[0]
+    assert [r.stable for r in compiled] == [True, False, False, False]
+    assert_same(compiled, numpy_path, exact=True)
 
 
 def test_an_arm_that_diverges_is_frozen_at_the_same_step_and_its_neighbours_are_untouched():

@@ -89,6 +89,16 @@ def read_sensors(k: int, substeps: int, period: float, in_order: bool, sensor_to
 
 
 @law
+def motion_within(q: np.ndarray, qd: np.ndarray, max_speed: float) -> bool:
+    """Whether every joint speed is within ±max_speed and every angle finite: the state's rules that need
+    no end point (False for NaN)."""
+    return within(qd, max_speed) and within(q, FINITE)
+
+
+FINITE = float(np.finfo(float).max)  # |x| within it: finite
+
+
+@law
 def state_within(qd: np.ndarray, max_speed: float, error: np.ndarray, max_error: float) -> bool:
     """Whether every joint speed is within ±max_speed and every error at most max_error (False for NaN)."""
     return within(qd, max_speed) and bool(np.max(error) <= max_error)

@@ -36,7 +36,15 @@ from afc_mujoco.controllers.dynamics import DynamicsModel
 from afc_mujoco.disturbances import DisturbanceSet
 from afc_mujoco.kernel.law import HAVE_NUMBA, EngineError
 from afc_mujoco.kernel.law import engine as choose_engine
-from afc_mujoco.kernel.loop import CHECK_CURRENT, CONTINUE, NEED_NOISE, LoopParts, cheap_optimisation, compiled_loop
+from afc_mujoco.kernel.loop import (
+    CHECK_CURRENT,
+    CHECK_MOTION,
+    CONTINUE,
+    NEED_NOISE,
+    LoopParts,
+    cheap_optimisation,
+    compiled_loop,
+)
 from afc_mujoco.kernel.mujoco_c import timers_off
 from afc_mujoco.kernel.steps import drive, read_sensors, state_within, within
 from afc_mujoco.sensors.chain import SensorChain
@@ -51,7 +59,7 @@ from afc_mujoco.sim.metrics import (
 )
 from afc_mujoco.sim.scenario import INTEGRATORS, Scenario
 from afc_mujoco.sim.traces import BlockCallback, TraceBlock, TraceRecorder, Traces
-from afc_mujoco.sim.tracking import ErrorBlocks, SiteTrackError, TrackError
+from afc_mujoco.sim.tracking import ErrorBlocks, SiteTrackError, TrackError, placed_site_track_error
 
 ProgressCallback = Callable[[int], None]
 BLOCK_STEPS = 1000  # steps per TraceBlock handed to on_block while a batch runs
@@ -452,6 +460,10 @@ class _Kernel:
                     current_broke(k)
                     phase = 1
                 else:
+                    if where == CHECK_MOTION:  # found before the loop computed the state's track error
+                        tracking(q, ref_end_point[k + 1], error_buffer)
+                        if any_frozen:
+                            error_buffer[frozen] = 0.0
                     if not state_broke(k, error_buffer):
                         return False
                     phase = 2
@@ -511,7 +523,8 @@ def _loop_parts(run: BatchRun, disturbances: DisturbanceSet, tracking: TrackErro
         applier_arguments.append(compiled[1])
     parts = LoopParts(currents=tuple(currents), commanded=tuple(commanded), appliers=tuple(appliers),
                       tracking=tracking.compiled()[0], traced=recorder is not None, signals=tuple(signals),
-                      measured=measured, split=split)
+                      measured=measured, split=split,
+                      placed=placed_site_track_error if isinstance(tracking, SiteTrackError) else None)
     return parts, controller_arguments, commanded_arguments, signal_arrays, applier_arguments
 
 

@@ -113,7 +113,9 @@ class ErrorBlocks:
 
 class SiteTrackError:
     """Track error |p_desired − p| (n,) [m] of any arm, p from each arm's site `tip` as MuJoCo places
-    it: `mj_kinematics` on the batch's MjData after the step (the next `mj_step` recomputes it anyway)."""
+    it: `mj_kinematics` on the batch's MjData after the step (the next `mj_step` recomputes it anyway),
+    or, where the compiled loop runs the next control instant's `mj_step1` right after the step (which
+    places the sites at the new state), read from there (`placed_site_track_error`)."""
 
     def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, tip_sites: np.ndarray) -> None:
         self.arguments = (model._address, data._address, data.site_xpos, np.asarray(tip_sites, dtype=np.int64),
@@ -133,6 +135,13 @@ def site_track_error(q: np.ndarray, desired: np.ndarray, out: np.ndarray, model:
                      site_xpos: np.ndarray, tip_sites: np.ndarray, offset: np.ndarray) -> np.ndarray:
     """|p_desired − p| (n,) into out, p the tip sites as `mj_kinematics` places them at the batch's state."""
     mj_kinematics(model, data)
+    return placed_site_track_error(q, desired, out, model, data, site_xpos, tip_sites, offset)
+
+
+@law
+def placed_site_track_error(q: np.ndarray, desired: np.ndarray, out: np.ndarray, model: int, data: int,
+                            site_xpos: np.ndarray, tip_sites: np.ndarray, offset: np.ndarray) -> np.ndarray:
+    """`site_track_error` with the sites as MuJoCo last placed them (their kinematics already at the state)."""
     take_rows(site_xpos, tip_sites, offset)
     np.subtract(offset, desired, offset)
     np.multiply(offset, offset, offset)
