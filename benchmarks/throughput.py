@@ -22,7 +22,8 @@ Part 2, a sweep on every core: 1,000 ten-second AFC scenarios (c: 10 values x th
 cases x payload_mass_kg: 25 values, RK4, 1 ms) through `run_sweep` with the local executor,
 timed end to end (worker start-up, model compilation and result files included), against the
 bare-stepping ceiling: the same batches compiled and stepped bare on as many spawned worker
-processes, also end to end. Interleaved, best of min(repeats, 2).
+processes, also end to end. Interleaved, best of min(repeats, 2). The package's bytecode is written
+first, as an install writes it (`installed_bytecode`), so that the workers import it as installed.
 
     python benchmarks/throughput.py [--repeats 3] [--quick] [--arms two_link,three_link,puma560]
                                     [--json benchmarks/throughput.json]
@@ -42,6 +43,7 @@ import time
 from pathlib import Path
 
 import mujoco
+from installed_bytecode import compile_package
 
 from afc_mujoco.arms.arm import DEFAULT_ARM, SHIPPED_ARMS, Arm, load_arm
 from afc_mujoco.arms.reference import closed_form_for
@@ -262,6 +264,7 @@ def main() -> None:
     parser.add_argument("--no-sweep", action="store_true", help="part 1 only")
     parser.add_argument("--json", type=Path, default=Path(__file__).with_name("throughput.json"))
     args = parser.parse_args()
+    bytecode = compile_package()  # the sweep's worker processes then import it as from an installed package
 
     print(f"one batch, one process (closed loop on {', '.join(ENGINES)} vs bare mj_step of the same batch):")
     # PD with the paper's gains holds only the paper's arm (README: the gains do not carry over)
@@ -284,6 +287,7 @@ def main() -> None:
         "machine": f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
                    f"mujoco {mujoco.__version__}" + (f", numba {numba.__version__}" if HAVE_NUMBA else ""),
         "load_average_at_start": list(LOAD_AT_START),
+        "package_bytecode_compiled_first": bytecode,
         "repeats": args.repeats,
         "quick": args.quick,
         "per_batch": rows,
