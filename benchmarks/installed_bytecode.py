@@ -4,8 +4,9 @@
 editable install (`pip install -e .`, how a clone is developed and how these benchmarks run) writes
 it on a module's first import instead, and not at all where PYTHONDONTWRITEBYTECODE is set (it
 was, on the machine of 2026-12-22): then every new process compiles the package's source again,
-0.1-0.3 s of each `afc-mujoco` command there. The benchmarks that time commands as new processes
-call `compile_package` first, so that they time what an installed package does.
+about 0.1 s of each `afc-mujoco bench` there (8 alternating pairs with and without the bytecode).
+The benchmarks that time commands as new processes call `compile_package` first, so that they time
+what an installed package does.
 """
 
 from __future__ import annotations

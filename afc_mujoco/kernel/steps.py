@@ -88,14 +88,14 @@ def read_sensors(k: int, substeps: int, period: float, in_order: bool, sensor_to
         last_qd[:, :] = qd
 
 
+FINITE = float(np.finfo(float).max)  # |x| within it: finite
+
+
 @law
 def motion_within(q: np.ndarray, qd: np.ndarray, max_speed: float) -> bool:
     """Whether every joint speed is within ±max_speed and every angle finite: the state's rules that need
     no end point (False for NaN)."""
     return within(qd, max_speed) and within(q, FINITE)
-
-
-FINITE = float(np.finfo(float).max)  # |x| within it: finite
 
 
 @law

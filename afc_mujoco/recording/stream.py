@@ -297,5 +297,3 @@ def _write_back(fd: int) -> None:
         (os.fdatasync if hasattr(os, "fdatasync") else os.fsync)(fd)
     except OSError:
         pass  # only an optimisation
-
-
