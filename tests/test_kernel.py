@@ -262,6 +262,63 @@ def test_a_controller_without_a_compiled_form_runs_on_the_numpy_path_and_compile
         insist.run()
 
 
+
+def _law_of_many_arguments(q, qd, qdd, torque, q_ref, qd_ref, qdd_ref, a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10,
+                           a11, a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23):  # 31
+    return a23
+
+
+def _law_of_star_arguments(q, qd, qdd, torque, q_ref, qd_ref, qdd_ref, *rest):
+    return rest[-1]
+
+
+@pytest.mark.parametrize(("currents", "says"), [(_law_of_many_arguments, "takes 31 arguments"),
+                                                (_law_of_star_arguments, "takes \\*args")])
+def test_a_law_the_loop_cannot_inline_is_refused_with_the_reason(currents, says):
+    """A law is inlined into the loop (kernel/law.py): a call of more than 30 arguments, or with *args, cannot be."""
+    from afc_mujoco.kernel.loop import LoopParts, source_of
+    from afc_mujoco.sim.tracking import two_link_track_error
+
+    parts = LoopParts(currents=(currents,), commanded=(None,), appliers=(), tracking=two_link_track_error,
+                      traced=False, signals=((False, False),), measured=False)
+    with pytest.raises(EngineError, match=f"_law_of_.*{says}"):
+        source_of(parts)
+
+
+
+def _law_of_an_in_place_name(q, qd, qdd, torque, q_ref, qd_ref, qdd_ref, kt, current):
+    np.subtract(q_ref, q, current)
+    current /= kt
+    return current
+
+
+def test_a_law_with_an_in_place_operator_on_a_name_is_refused_before_numba_can_drop_it():
+    """numba's dead-code pass after inlining drops `x op= y` where it cannot see that x is an argument's array
+    (kernel/law.py): the compiled loop refuses such a law, naming the line and what to write instead."""
+    from afc_mujoco.kernel.law import refuse_in_place_names
+
+    with pytest.raises(EngineError, match=r"_law_of_an_in_place_name \(test_kernel.py:\d+\) writes `current /= kt`: "
+                                          r"write np.divide\(current, kt, current\)"):
+        refuse_in_place_names(_law_of_an_in_place_name)
+    refuse_in_place_names(_law_of_many_arguments)  # no in-place operator: accepted
+
+
+
+def test_the_bounds_loops_agree_with_their_numpy_forms_on_every_kind_of_value():
+    """`within` and `at_most` are primitives (numpy: max and min; numba: a loop): the two forms, both called from
+    Python here, agree on values at, inside and outside the bound, signed zeros, infinities and NaN."""
+    from afc_mujoco.kernel.steps import _at_most_loop, _within_loop, at_most, within
+
+    rng = np.random.default_rng(3)
+    special = np.array([0.0, -0.0, 2.0, -2.0, np.nextafter(2.0, 3.0), -np.nextafter(2.0, 3.0), np.inf, -np.inf, np.nan])
+    for _ in range(300):
+        values = rng.uniform(-2.0, 2.0, size=(int(rng.integers(1, 4)), int(rng.integers(1, 4))))
+        if rng.random() < 0.7:
+            values.flat[rng.integers(values.size)] = rng.choice(special)
+        assert _within_loop(values, 2.0) == within(values, 2.0), values
+        assert _at_most_loop(values.reshape(-1), 2.0) == at_most(values.reshape(-1), 2.0), values
+
+
 SENSORS = [
     PRESETS["lab"][0],  # encoder, differenced velocity, low-passed acceleration, noisy filtered torque, delay
     SensorSettings(angle_noise_rad=1e-4, velocity_noise_rad_s=1e-3, torque_noise_nm=0.05, seed=7),

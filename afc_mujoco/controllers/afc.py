@@ -68,8 +68,8 @@ def afc_current(qdd_ref: np.ndarray, qdd: np.ndarray, torque: np.ndarray, diag_h
     np.subtract(torque, scratch, estimate)
     np.multiply(inertia, qdd_ref, current)
     np.multiply(kc, estimate, scratch)
-    current += scratch
-    current /= kt
+    np.add(current, scratch, current)
+    np.divide(current, kt, current)
     return current
 
 

@@ -64,11 +64,11 @@ def dob_torque(qdd_ref: np.ndarray, qdd: np.ndarray, diag_h: np.ndarray, c: np.n
     np.multiply(diag_h, c, inertia)
     np.multiply(inertia, qdd, scratch)
     np.subtract(torque, scratch, scratch)  # d_raw
-    scratch -= estimate
-    scratch *= alpha
-    estimate += scratch
+    np.subtract(scratch, estimate, scratch)
+    np.multiply(scratch, alpha, scratch)
+    np.add(estimate, scratch, estimate)
     np.multiply(inertia, qdd_ref, torque)
-    torque += estimate
+    np.add(torque, estimate, torque)
     return torque
 
 

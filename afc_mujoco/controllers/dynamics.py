@@ -156,7 +156,7 @@ def inverse_dynamics(dyn: Dynamics, q: np.ndarray, qd: np.ndarray, qdd: np.ndarr
     mj_rne(dyn.model, dyn.data, 1, dyn.forces_address)
     if dyn.has_armature:
         forces = dyn.forces
-        forces += dyn.armature * dyn.acceleration
+        np.add(forces, dyn.armature * dyn.acceleration, forces)
     return dyn.forces.reshape(dyn.diagonal.shape)[dyn.start:dyn.stop]
 
 

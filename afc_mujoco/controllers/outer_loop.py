@@ -39,13 +39,13 @@ def reference_acceleration(q: np.ndarray, qd: np.ndarray, q_ref: np.ndarray, qd_
     q, qd: measured (n, joints); q_ref, qd_ref, qdd_ref: the reference (joints,); kp, kd: (n, joints).
     """
     np.subtract(q_ref, q, out)
-    out *= kp
+    np.multiply(out, kp, out)
     np.subtract(qd_ref, qd, scratch)
-    scratch *= kd
-    out += scratch
+    np.multiply(scratch, kd, scratch)
+    np.add(out, scratch, out)
     if use_feedforward:
         np.multiply(feedforward, qdd_ref, scratch)
-        out += scratch
+        np.add(out, scratch, out)
     return out
 
 

@@ -30,10 +30,10 @@ def pd_torque(q: np.ndarray, qd: np.ndarray, q_ref: np.ndarray, qd_ref: np.ndarr
               kd: np.ndarray, out: np.ndarray, scratch: np.ndarray) -> np.ndarray:
     """τ (n, joints) [N m] into out: Kp (θd − θ) + Kd (θ̇d − θ̇)."""
     np.subtract(q_ref, q, out)
-    out *= kp
+    np.multiply(out, kp, out)
     np.subtract(qd_ref, qd, scratch)
-    scratch *= kd
-    out += scratch
+    np.multiply(scratch, kd, scratch)
+    np.add(out, scratch, out)
     return out
 
 
@@ -43,7 +43,7 @@ def pd_currents(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, torque: np.ndarr
                 current: np.ndarray, scratch: np.ndarray) -> np.ndarray:
     """I = τ / Kt (n, joints) [A]."""
     pd_torque(q, qd, q_ref, qd_ref, kp, kd, current, scratch)
-    current /= kt
+    np.divide(current, kt, current)
     return current
 
 

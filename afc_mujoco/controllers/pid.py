@@ -57,11 +57,11 @@ def pid_torque(q: np.ndarray, qd: np.ndarray, q_ref: np.ndarray, qd_ref: np.ndar
     """τ (n, joints) [N m] into out; integral (n, joints) [rad s] is advanced by e·h and clamped to its bounds."""
     pd_torque(q, qd, q_ref, qd_ref, kp, kd, out, scratch)
     np.subtract(q_ref, q, scratch)
-    scratch *= h
-    integral += scratch
+    np.multiply(scratch, h, scratch)
+    np.add(integral, scratch, integral)
     np.clip(integral, integral_low, integral_high, integral)
     np.multiply(ki, integral, scratch)
-    out += scratch
+    np.add(out, scratch, out)
     return out
 
 
@@ -74,7 +74,7 @@ def pid_currents(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, torque: np.ndar
     """I = τ / Kt (n, joints) [A]; the integral before this instant into integral_before."""
     integral_before[:, :] = integral
     pid_torque(q, qd, q_ref, qd_ref, kp, ki, kd, integral, integral_low, integral_high, h, current, scratch)
-    current /= kt
+    np.divide(current, kt, current)
     return current
 
 

@@ -57,7 +57,7 @@ def tdc_torque(qdd_ref: np.ndarray, qdd: np.ndarray, diag_h: np.ndarray, c: np.n
     np.multiply(inertia, qdd, scratch)
     np.subtract(torque, scratch, estimate)
     np.multiply(inertia, qdd_ref, torque)
-    torque += estimate
+    np.add(torque, estimate, torque)
     return torque
 
 

@@ -1,18 +1,31 @@
 """`law`: a numpy function that the compiled loop can inline, and which path a run takes.
 
 A law is written once, in numpy calls that numba also compiles (outputs passed positionally,
-`np.subtract(a, b, out)`, in-place operators, slices). From Python it is the plain function, so the
+`np.subtract(a, b, out)`, assignments to slices, `x[:, :] = …`). From Python it is the plain function, so the
 numpy path runs exactly the numpy code; inside numba-compiled code it is compiled with its caller
 (`numba.extending.register_jitable`, done by `register_laws` before a loop compiles, so that runs on
 the numpy path never import numba). Without numba (the `fast` extra) `law` changes nothing.
+
+Laws are inlined where they are called (numba's `inline="always"`): the loop is one function, whose
+arrays are not reference-counted at every call of a law (`NRT_incref`/`NRT_decref`, counted per step by
+benchmarks/loop_refcounts.py), at the price of a longer first compilation. Two rules follow from
+numba's inliner. A call has no *args and at most 30 arguments: a law given more takes a tuple and
+unpacks it. A law applies no operator in place to a bare name (`x += y`): numba's dead-code pass after
+inlining drops such a statement when x is not used afterwards and numba cannot see that x is an
+argument's array (one unpacked from a tuple, say), silently; `np.add(x, y, x)` is the same operation and
+is never dropped. `register_laws` refuses a law that does (`refuse_in_place_names`).
 """
 
 from __future__ import annotations
 
+import ast
 import functools
 import importlib.util
+import inspect
 import os
+import textwrap
 from collections.abc import Callable
+from pathlib import Path
 from typing import TypeVar
 
 from afc_mujoco.errors import AfcMujocoError
@@ -55,6 +68,24 @@ def primitive(compiled: Callable[..., object]) -> Callable[[F], F]:
     return mark
 
 
+def refuse_in_place_names(fn: Callable[..., object]) -> None:
+    """Raise EngineError if fn's source applies an operator in place to a bare name (`x += y`; see the module
+    docstring). A function whose source Python cannot find is not checked."""
+    try:
+        lines, first = inspect.getsourcelines(fn)
+    except (OSError, TypeError):
+        return
+    for node in ast.walk(ast.parse(textwrap.dedent("".join(lines)))):
+        if isinstance(node, ast.AugAssign) and isinstance(node.target, ast.Name):
+            where = f"{Path(fn.__code__.co_filename).name}:{first + node.lineno - 1}"
+            x, y, ufunc = node.target.id, ast.unparse(node.value), _UFUNCS.get(type(node.op), "np.<ufunc>")
+            raise EngineError(f"the law {fn.__qualname__} ({where}) writes `{ast.unparse(node)}`: write "
+                              f"{ufunc}({x}, {y}, {x}) (numba's inlining may drop an in-place operator on a name)")
+
+
+_UFUNCS = {ast.Add: "np.add", ast.Sub: "np.subtract", ast.Mult: "np.multiply", ast.Div: "np.divide"}
+
+
 def _typing_of(compiled: Callable[..., object]) -> Callable[..., object]:
     """numba's overload typing function for a primitive: any argument types give `compiled` (whose
     signature it shows, as numba requires of the two)."""
@@ -73,11 +104,13 @@ def register_laws() -> None:
 
     register_c_functions()
     for fn in _LAWS[_REGISTERED[0]:]:
-        register_jitable(fn)  # returns the plain function; compiled code sees its overload
+        refuse_in_place_names(fn)
+        register_jitable(inline="always")(fn)  # returns the plain function; compiled code sees its overload
     _REGISTERED[0] = len(_LAWS)
     while _PRIMITIVES:
         fn, compiled = _PRIMITIVES.pop()
-        overload(fn)(_typing_of(compiled))
+        refuse_in_place_names(compiled)
+        overload(fn, inline="always")(_typing_of(compiled))
 
 
 class EngineError(AfcMujocoError, ValueError):

@@ -27,11 +27,9 @@ from pathlib import Path
 import mujoco
 
 from afc_mujoco.kernel import law as law_module
-from afc_mujoco.kernel import (
-    mujoco_c,
-    steps,  # noqa: F401  (its laws count in the fingerprint)
-)
-from afc_mujoco.kernel.law import LAW_FILES, register_laws
+from afc_mujoco.kernel import mujoco_c, steps
+from afc_mujoco.kernel.law import LAW_FILES, EngineError, register_laws
+from afc_mujoco.sensors import chain
 
 CACHE_VARIABLE = "AFC_MUJOCO_CACHE"
 CONTINUE, CHECK_CURRENT, CHECK_STATE, NEED_NOISE, CHECK_MOTION = 0, 1, 2, 3, 4  # why run_steps stopped
@@ -94,6 +92,23 @@ def _name(fn: Callable[..., object]) -> tuple[str, str]:
     return fn.__module__, fn.__qualname__
 
 
+MAX_LAW_ARGUMENTS = 30  # beyond it Python compiles a call as f(*args), which numba does not inline
+
+
+def _call(fn: str, given: list[str], law: Callable[..., object], spread: str) -> str:
+    """`fn(given…, spread[0], spread[1], …)`: law's arguments after the given ones taken from the tuple
+    `spread` one by one, as many as law has parameters left (numba inlines a law only into a call
+    without *args)."""
+    parameters = inspect.signature(law).parameters.values()
+    if any(p.kind not in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD) for p in parameters):
+        raise EngineError(f"the law {law.__qualname__} takes *args, **kwargs or keyword-only arguments")
+    if len(parameters) > MAX_LAW_ARGUMENTS:
+        raise EngineError(f"the law {law.__qualname__} takes {len(parameters)} arguments: the compiled loop "
+                          f"inlines laws of at most {MAX_LAW_ARGUMENTS} (pass a tuple and unpack it inside)")
+    rest = [f"{spread}[{i}]" for i in range(len(parameters) - len(given))]
+    return f"{fn}({', '.join([*given, *rest])})"
+
+
 def source_of(parts: LoopParts) -> str:
     """The Python source of `run_steps` for these parts (see the module docstring)."""
     imports: dict[tuple[str, str], str] = {}
@@ -107,30 +122,36 @@ def source_of(parts: LoopParts) -> str:
     views, control, limited, trace = [], [], [], []
     for g, currents in enumerate(parts.currents):
         views.append(f"    a, b = groups[{g}, 0], groups[{g}, 1]  # group {g}'s arms: views made once\n"
-                     f"    views_{g} = (seen_q[a:b], seen_qd[a:b], seen_qdd[a:b], seen_torque[a:b])\n"
+                     f"    seen_q_{g}, seen_qd_{g}, seen_qdd_{g}, seen_torque_{g} = (seen_q[a:b], seen_qd[a:b], "
+                     f"seen_qdd[a:b], seen_torque[a:b])\n"
                      f"    command_{g} = command[a:b]\n")
-        control.append(f"            command_{g}[:, :] = {alias(currents)}(*views_{g}, ref_q[k], ref_qd[k], ref_qdd[k], "
-                       f"*controller_{g})\n")
+        given = [f"seen_q_{g}", f"seen_qd_{g}", f"seen_qdd_{g}", f"seen_torque_{g}", "ref_q[k]", "ref_qd[k]", "ref_qdd[k]"]
+        control.append(f"            command_{g}[:, :] = {_call(alias(currents), given, currents, f'controller_{g}')}\n")
         commanded = parts.commanded[g]
         if commanded is not None:
-            limited.append(f"                {alias(commanded)}(command_{g}, *commanded_{g})\n")
+            limited.append(f"                {_call(alias(commanded), [f'command_{g}'], commanded, f'commanded_{g}')}\n")
         exposed = [rows for rows, flag in zip(("estimate_rows", "inertia_rows"), parts.signals[g]) if flag]
         for position, rows in enumerate(exposed):  # signals_g holds the exposed arrays in this order
             trace.append(f"        {rows}[k, groups[{g}, 0]:groups[{g}, 1]] = signals_{g}[{position}]\n")
-    appliers = "".join(f"            {alias(fn)}(k, k * h, *applier_{i})\n" for i, fn in enumerate(parts.appliers))
+    appliers = "".join(f"            {_call(alias(fn), ['k', 'k * h'], fn, f'applier_{i}')}\n"
+                       for i, fn in enumerate(parts.appliers))
     tracking = alias(parts.tracking)
     n_groups, n_appliers = len(parts.currents), len(parts.appliers)
     arguments = ", ".join([*(f"controller_{g}" for g in range(n_groups)),
                            *(f"commanded_{g}" for g in range(n_groups)), *(f"signals_{g}" for g in range(n_groups)),
                            *(f"applier_{i}" for i in range(n_appliers))])
-    traced = ("        write_trace(k, ctrl, torque_m, q, qd, error, *trace_rows)\n" + "".join(trace)) if parts.traced else ""
-    measure = ("            if needs_noise(*noise_state):\n"
+    traced = (f"        {_call('write_trace', ['k', 'ctrl', 'torque_m', 'q', 'qd', 'error'], steps.write_trace, 'trace_rows')}\n"
+              + "".join(trace)) if parts.traced else ""
+    measure = (f"            if {_call('needs_noise', [], chain.needs_noise, 'noise_state')}:\n"
                f"                return k, {NEED_NOISE}\n"
-               "            measure(k // substeps, q, qd, torque_m, *chain_arguments)\n") if parts.measured else ""
+               "            measure(k // substeps, q, qd, torque_m, chain_arguments)\n"
+               ) if parts.measured else ""
     if parts.measured and parts.traced:
-        traced += "        write_measurement(k, seen_qdd, seen_torque, *measurement_rows)\n"
+        traced += (f"        {_call('write_measurement', ['k', 'seen_qdd', 'seen_torque'], steps.write_measurement, 'measurement_rows')}"
+                   "\n")
     placed = parts.placed if parts.split is not None else None
     start_instant, step_plant = _step_source(parts.split, placed is not None)
+    track_given = ["q", "ref_end_point[k + 1]", "error"]
     if placed is not None:  # the next instant's mj_step1 now: it places the tip at the new state (no mj_kinematics); the
         # state's rules that need no tip go first, since mj_step1 resets the whole batch on a non-finite state
         track = (f"            if (k + 1) % substeps == 0:\n"
@@ -138,11 +159,11 @@ def source_of(parts: LoopParts) -> str:
                  f"                    return k, {CHECK_MOTION}\n"
                  f"                mj_step1(model, data)\n"
                  f"                fresh = True\n"
-                 f"                {alias(placed)}(q, ref_end_point[k + 1], error, *track_arguments)\n"
+                 f"                {_call(alias(placed), track_given, placed, 'track_arguments')}\n"
                  f"            else:\n"
-                 f"                {tracking}(q, ref_end_point[k + 1], error, *track_arguments)\n")
+                 f"                {_call(tracking, track_given, parts.tracking, 'track_arguments')}\n")
     else:
-        track = f"            {tracking}(q, ref_end_point[k + 1], error, *track_arguments)\n"
+        track = f"            {_call(tracking, track_given, parts.tracking, 'track_arguments')}\n"
     fresh = ("    fresh = False  # whether the plant's mj_step1 has run at its state already (on entry: never assumed)\n"
              if placed is not None else "")
     header = "".join(f"from {module} import {qualname} as {name}\n" for (module, qualname), name in imports.items())

@@ -53,10 +53,32 @@ def same_values(a: np.ndarray, b: np.ndarray) -> bool:
     return True
 
 
-@law
+def _within_loop(values: np.ndarray, bound: float) -> bool:
+    for i in range(values.shape[0]):
+        for j in range(values.shape[1]):
+            if not abs(values[i, j]) <= bound:  # |v| ≤ b exactly when −b ≤ v ≤ b; False for NaN
+                return False
+    return True
+
+
+@primitive(_within_loop)
 def within(values: np.ndarray, bound: float) -> bool:
-    """Whether every value lies in [−bound, bound] (False where one is NaN)."""
-    return bool(np.max(values) <= bound and np.min(values) >= -bound)
+    """Whether every value of a 2-D array lies in [−bound, bound] (False where one is NaN; numpy: its maximum
+    and minimum; numba: a loop that stops at the first value outside, no call per reduction)."""
+    return bool(np.max(values) <= bound) and bool(np.min(values) >= -bound)
+
+
+def _at_most_loop(values: np.ndarray, bound: float) -> bool:
+    for i in range(values.size):
+        if not values[i] <= bound:
+            return False
+    return True
+
+
+@primitive(_at_most_loop)
+def at_most(values: np.ndarray, bound: float) -> bool:
+    """Whether every value of a 1-D array is at most bound (False where one is NaN; numpy: its maximum)."""
+    return bool(np.max(values) <= bound)
 
 
 @law
@@ -95,13 +117,17 @@ FINITE = float(np.finfo(float).max)  # |x| within it: finite
 def motion_within(q: np.ndarray, qd: np.ndarray, max_speed: float) -> bool:
     """Whether every joint speed is within ±max_speed and every angle finite: the state's rules that need
     no end point (False for NaN)."""
-    return within(qd, max_speed) and within(q, FINITE)
+    if within(qd, max_speed):  # (not `and`, as in state_within)
+        return within(q, FINITE)
+    return False
 
 
 @law
 def state_within(qd: np.ndarray, max_speed: float, error: np.ndarray, max_error: float) -> bool:
     """Whether every joint speed is within ±max_speed and every error at most max_error (False for NaN)."""
-    return within(qd, max_speed) and bool(np.max(error) <= max_error)
+    if within(qd, max_speed):  # (not `and`: numba's SSA check warns of it in an inlined law)
+        return at_most(error, max_error)
+    return False
 
 
 @law

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -110,7 +111,7 @@ class SensorChain:
         """Control instant j: true angle q, velocity qd (n, joints) and the torque sensor's reading."""
         if self.noise is not None:
             self.noise.refill()
-        measure(j, q, qd, torque, *self.arguments)
+        measure(j, q, qd, torque, self.arguments)
 
     @property
     def noise_state(self) -> tuple[bool, np.ndarray, np.ndarray]:
@@ -141,22 +142,18 @@ def rows_of_arms(history: np.ndarray, slots: np.ndarray, channel: int, out: np.n
 
 
 @law
-def measure(j: int, q: np.ndarray, qd: np.ndarray, torque: np.ndarray, period: float, true_qdd: np.ndarray,
-            last_true_qd: np.ndarray, true_torque: np.ndarray, noisy: bool, noise_block: np.ndarray,
-            noise_row: np.ndarray, angle: np.ndarray, angle_bias: np.ndarray, angle_noise: np.ndarray,
-            any_encoder: bool, encoder: np.ndarray, resolution: np.ndarray, safe_resolution: np.ndarray,
-            has_observer: bool, observer: tuple, tachometer: np.ndarray, any_tachometer: bool,
-            differencing: np.ndarray, any_differencing: bool, observing: np.ndarray, any_observing: bool,
-            velocity: np.ndarray, velocity_noise: np.ndarray, last_angle: np.ndarray, acceleration: np.ndarray,
-            last_velocity: np.ndarray, started: np.ndarray, observed_acceleration: np.ndarray,
-            any_observed_acceleration: bool, acceleration_filter: tuple, sensor: np.ndarray, torque_bias: np.ndarray,
-            torque_noise: np.ndarray, torque_filter: tuple, matched_filter: tuple, history: np.ndarray,
-            delays: np.ndarray, out_q: np.ndarray, out_qd: np.ndarray, out_qdd: np.ndarray,
-            out_torque: np.ndarray) -> None:
-    """The measured angle, velocity, acceleration and torque of control instant j into out_* (n, joints),
-    from the truth (q, qd, the torque sensor's reading); the noise of this instant is noise_block's row."""
+def measure(j: int, q: np.ndarray, qd: np.ndarray, torque: np.ndarray, chain: tuple[Any, ...]) -> None:
+    """The measured angle, velocity, acceleration and torque of control instant j into the chain's out_*
+    (n, joints), from the truth (q, qd, the torque sensor's reading); the noise of this instant is
+    noise_block's row. chain: `SensorChain.arguments` (one tuple: numba inlines calls of at most 30 arguments)."""
+    (period, true_qdd, last_true_qd, true_torque, noisy, noise_block, noise_row, angle, angle_bias, angle_noise,
+     any_encoder, encoder, resolution, safe_resolution, has_observer, observer, tachometer, any_tachometer,
+     differencing, any_differencing, observing, any_observing, velocity, velocity_noise, last_angle, acceleration,
+     last_velocity, started, observed_acceleration, any_observed_acceleration, acceleration_filter, sensor,
+     torque_bias, torque_noise, torque_filter, matched_filter, history, delays, out_q, out_qd, out_qdd,
+     out_torque) = chain
     np.subtract(qd, last_true_qd, true_qdd)
-    true_qdd /= period
+    np.divide(true_qdd, period, true_qdd)
     if j == 0:
         true_qdd[:, :] = 0.0
     last_true_qd[:, :] = qd
@@ -166,11 +163,11 @@ def measure(j: int, q: np.ndarray, qd: np.ndarray, torque: np.ndarray, period: f
         noise_row[0] += 1
     np.add(q, angle_bias, angle)
     if noisy:
-        angle += angle_noise * noise[:, 0]
+        np.add(angle, angle_noise * noise[:, 0], angle)
     if any_encoder:
         angle[:, :] = np.where(encoder, np.round(angle / safe_resolution) * resolution, angle)
     if has_observer:
-        alpha_beta_gamma(angle, *observer)
+        alpha_beta_gamma(angle, observer)
     if any_tachometer:
         if noisy:
             velocity[:, :] = np.where(tachometer, qd + velocity_noise * noise[:, 1], velocity)
@@ -182,19 +179,19 @@ def measure(j: int, q: np.ndarray, qd: np.ndarray, torque: np.ndarray, period: f
         velocity[:, :] = np.where(observing, observer[5], velocity)
     last_angle[:, :] = angle
     np.subtract(velocity, last_velocity, acceleration)
-    acceleration /= period
+    np.divide(acceleration, period, acceleration)
     if not started[0]:  # no period has ended yet: nothing to difference (as the ideal chain)
         acceleration[:, :] = 0.0
         started[0] = True
     last_velocity[:, :] = velocity
     if any_observed_acceleration:
         acceleration[:, :] = np.where(observed_acceleration, observer[6], acceleration)
-    lowpass_cascade(acceleration, *acceleration_filter)  # arms not on "lowpass" have no sections: unchanged
+    lowpass_cascade(acceleration, acceleration_filter)  # arms not on "lowpass" have no sections: unchanged
     np.add(torque, torque_bias, sensor)
     if noisy:
-        sensor += torque_noise * noise[:, 2]
-    lowpass_cascade(sensor, *torque_filter)
-    lowpass_cascade(sensor, *matched_filter)
+        np.add(sensor, torque_noise * noise[:, 2], sensor)
+    lowpass_cascade(sensor, torque_filter)
+    lowpass_cascade(sensor, matched_filter)
     depth = history.shape[0]
     slot = j % depth
     history[slot, 0] = angle

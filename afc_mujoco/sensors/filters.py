@@ -35,19 +35,19 @@ class LowpassCascade:
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """Filter one sample x (n, joints) in place and return it."""
-        return lowpass_cascade(x, *self.arguments)
+        return lowpass_cascade(x, self.arguments)
 
 
 @law
-def lowpass_cascade(x: np.ndarray, alpha: np.ndarray, bypass: np.ndarray, state: np.ndarray,
-                    scratch: np.ndarray) -> np.ndarray:
+def lowpass_cascade(x: np.ndarray, sections: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]) -> np.ndarray:
     """x (n, joints) through the sections y ← y + α (x − y) in turn, in place; where a section is bypassed the
-    output is exactly x (y + (x − y) may differ from x by a rounding)."""
+    output is exactly x (y + (x − y) may differ from x by a rounding). sections: `LowpassCascade.arguments`."""
+    alpha, bypass, state, scratch = sections
     for section in range(state.shape[0]):
         y = state[section]
         np.subtract(x, y, scratch)
-        scratch *= alpha[section]
-        y += scratch
+        np.multiply(scratch, alpha[section], scratch)
+        np.add(y, scratch, y)
         y[:, :] = np.where(bypass[section], x, y)
         x[:, :] = y
     return x
@@ -75,21 +75,22 @@ class AlphaBetaGamma:
 
     def __call__(self, z: np.ndarray) -> None:
         """Update with the measured angle z (n, joints) [rad]: predict over one period, then correct."""
-        alpha_beta_gamma(z, *self.arguments)
+        alpha_beta_gamma(z, self.arguments)
 
     @property
     def arguments(self) -> tuple[Any, ...]:
-        """The arguments of `alpha_beta_gamma` after z."""
+        """What `alpha_beta_gamma` takes after z: (t [s], α, β, γ, q, q̇, q̈, residual)."""
         return self.period, self.alpha, self.beta, self.gamma, self.q, self.qd, self.qdd, self.residual
 
 
 @law
-def alpha_beta_gamma(z: np.ndarray, t: float, alpha: np.ndarray, beta: np.ndarray, gamma: np.ndarray,
-                     q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, residual: np.ndarray) -> None:
-    """One update of the α-β-γ observer (q, qd, qdd (n, joints) in place) with the measured angle z over t [s]."""
-    q += t * qd + 0.5 * t * t * qdd
-    qd += t * qdd
+def alpha_beta_gamma(z: np.ndarray, observer: tuple[Any, ...]) -> None:
+    """One update of the α-β-γ observer (its q, qd, qdd (n, joints) in place) with the measured angle z;
+    observer: `AlphaBetaGamma.arguments` (t [s] first)."""
+    t, alpha, beta, gamma, q, qd, qdd, residual = observer
+    np.add(q, t * qd + 0.5 * t * t * qdd, q)
+    np.add(qd, t * qdd, qd)
     np.subtract(z, q, residual)
-    q += alpha * residual
-    qd += beta * residual
-    qdd += gamma * residual
+    np.add(q, alpha * residual, q)
+    np.add(qd, beta * residual, qd)
+    np.add(qdd, gamma * residual, qdd)

@@ -146,5 +146,5 @@ def placed_site_track_error(q: np.ndarray, desired: np.ndarray, out: np.ndarray,
     np.subtract(offset, desired, offset)
     np.multiply(offset, offset, offset)
     np.add(offset[:, 0], offset[:, 1], out)  # in the order np.add.reduce sums three numbers
-    out += offset[:, 2]
+    np.add(out, offset[:, 2], out)
     return np.sqrt(out, out)

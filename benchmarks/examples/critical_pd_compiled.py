@@ -19,11 +19,11 @@ class CriticalPDGains(Parameters):
 def critical_pd_currents(q, qd, qdd, torque, q_ref, qd_ref, qdd_ref, kp, kd, kt, current, scratch):
     """I = (Kp (θd − θ) + Kd (θ̇d − θ̇)) / Kt into current; outputs are passed positionally (numba's rule)."""
     np.subtract(q_ref, q, current)
-    current *= kp
+    np.multiply(current, kp, current)
     np.subtract(qd_ref, qd, scratch)
-    scratch *= kd
-    current += scratch
-    current /= kt
+    np.multiply(scratch, kd, scratch)
+    np.add(current, scratch, current)
+    np.divide(current, kt, current)
     return current
 
 
