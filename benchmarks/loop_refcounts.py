@@ -1,10 +1,11 @@
 """Where the compiled loop's fixed cost per step goes: numba's reference counts, counted per step.
 
-Inside numba-compiled code every array a law receives, every view it takes and every array a ufunc
-with an `out` argument returns has its reference count raised and lowered (`NRT_incref`,
-`NRT_decref`: one atomic instruction each). This script counts those calls per step of a batch, by
-the compiled function that makes them: gdb stops at both functions in a process that runs the batch
-on the compiled engine and notes each caller. The count of a run of --steps steps less that of a
+Inside numba-compiled code an array handed to a function that is not inlined, a view taken or an array
+a ufunc with an `out` argument returns may have its reference count raised and lowered (`NRT_incref`,
+`NRT_decref`: a call and one atomic instruction each), where numba's pruning pass does not cancel the
+pair. This script counts those calls per step of a batch, by the compiled function that makes them
+(with every law inlined, kernel/law.py, nearly all are the generated loop's own): gdb stops at both
+functions in a process that runs the batch on the compiled engine and notes each caller. The count of a run of --steps steps less that of a
 run of --base steps, over the difference, is the count per step (what a run costs once drops out).
 
     python benchmarks/loop_refcounts.py [--controllers afc,pd] [--arms 1] [--steps 60] [--base 20]
