@@ -4,9 +4,11 @@ Inside numba-compiled code an array handed to a function that is not inlined, a 
 a ufunc with an `out` argument returns may have its reference count raised and lowered (`NRT_incref`,
 `NRT_decref`: a call and one atomic instruction each), where numba's pruning pass does not cancel the
 pair. This script counts those calls per step of a batch, by the compiled function that makes them
-(with every law inlined, kernel/law.py, nearly all are the generated loop's own): gdb stops at both
-functions in a process that runs the batch on the compiled engine and notes each caller. The count of a run of --steps steps less that of a
-run of --base steps, over the difference, is the count per step (what a run costs once drops out).
+(every law is inlined, kernel/law.py, and the loop's arrays are borrowed from its caller,
+kernel/borrow.py: what remains would be the generated loop's own, for arrays it allocates): gdb stops at
+both functions in a process that runs the batch on the compiled engine and notes each caller. The count
+of a run of --steps steps less that of a run of --base steps, over the difference, is the count per step
+(what a run costs once drops out).
 
     python benchmarks/loop_refcounts.py [--controllers afc,pd] [--arms 1] [--steps 60] [--base 20]
         [--json benchmarks/loop_refcounts.json]

@@ -319,6 +319,53 @@ def test_the_bounds_loops_agree_with_their_numpy_forms_on_every_kind_of_value():
         assert _at_most_loop(values.reshape(-1), 2.0) == at_most(values.reshape(-1), 2.0), values
 
 
+def _refcount_calls(compiled) -> int:
+    """Calls of NRT_incref / NRT_decref in the LLVM of a compiled function and what it calls (not in its Python
+    wrapper, which unboxes the arguments)."""
+    import re
+
+    (ir,) = compiled.inspect_llvm().values()
+    bodies = [body for body in ir.split("\ndefine ")[1:] if "cpython" not in body.split("(", 1)[0]]
+    return sum(len(re.findall(r"call void @NRT_(?:incref|decref)", body)) for body in bodies)
+
+
+def test_borrowed_arrays_are_the_callers_arrays_without_reference_counts():
+    """`borrowed` (kernel/borrow.py): inside, views and tuple reads of the caller's arrays read and write the
+    same memory and make no NRT_incref/decref (LLVM folds them away, as the meminfo is null); the Python
+    objects' reference counts are as before the calls (nothing leaked, nothing freed twice)."""
+    import numba
+
+    from afc_mujoco.kernel.borrow import borrowed
+
+    @numba.njit
+    def _write(t):
+        a, (n, b) = t
+        view = a[1:]
+        view[0] = n
+        b[:] = 2.0
+        return a.sum() + b[1:].sum()
+
+    @numba.njit
+    def counted(t):
+        return _write(t)
+
+    @numba.njit
+    def lent(t):
+        return _write(borrowed(t))
+
+    a, b = np.zeros(4), np.zeros(3)
+    before = sys.getrefcount(a), sys.getrefcount(b)
+    assert counted((a, (5, b))) == 9.0
+    a[:], b[:] = 0.0, 0.0
+    for _ in range(3):
+        assert lent((a, (5, b))) == 9.0
+    np.testing.assert_array_equal(a, [0.0, 5.0, 0.0, 0.0])
+    np.testing.assert_array_equal(b, [2.0, 2.0, 2.0])
+    assert (sys.getrefcount(a), sys.getrefcount(b)) == before
+    assert _refcount_calls(counted) > 0  # the check can see them
+    assert _refcount_calls(lent) == 0
+
+
 SENSORS = [
     PRESETS["lab"][0],  # encoder, differenced velocity, low-passed acceleration, noisy filtered torque, delay
     SensorSettings(angle_noise_rad=1e-4, velocity_noise_rad_s=1e-3, torque_noise_nm=0.05, seed=7),

@@ -8,7 +8,8 @@ the numpy path never import numba). Without numba (the `fast` extra) `law` chang
 
 Laws are inlined where they are called (numba's `inline="always"`): the loop is one function, whose
 arrays are not reference-counted at every call of a law (`NRT_incref`/`NRT_decref`, counted per step by
-benchmarks/loop_refcounts.py), at the price of a longer first compilation. Two rules follow from
+benchmarks/loop_refcounts.py), at the price of a longer first compilation; the loop borrows its arrays from its
+caller (`kernel/borrow.py`), so its views and tuple reads are not counted either. Two rules follow from
 numba's inliner. A call has no *args and at most 30 arguments: a law given more takes a tuple and
 unpacks it. A law applies no operator in place to a bare name (`x += y`): numba's dead-code pass after
 inlining drops such a statement when x is not used afterwards and numba cannot see that x is an
