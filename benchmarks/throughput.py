@@ -14,8 +14,10 @@ makes (`mj_step`, or for AFC the split step the compiled loop takes so that AFC 
 plant: `mj_step1`, `mj_forwardSkip` from the velocity stage, `mj_checkAcc`, `mj_RungeKutta`; for
 arms without the closed form, `mj_kinematics` for the tip, except in the split step, where the next
 instant's `mj_step1` places it) from a compiled loop with nothing in
-between: the closed loop's limit. Repeats are interleaved and the best of each is kept; the machine is shared
-and noisy, so read the ratios. Compile time is not in these figures (the compiled loop is loaded
+between: the closed loop's limit. Repeats are interleaved and the best of each is kept; within each of the
+--repeats rounds the compiled engine and every baseline run --fast-repeats times (a one-arm run of theirs
+lasts about 0.1 s, where one slow moment of the shared host moves the figure by 10 %), the numpy engine
+once (its runs last seconds). The machine is shared and noisy, so read the ratios. Compile time is not in these figures (the compiled loop is loaded
 from numba's cache; benchmarks/bench_speed.py reports compile and load times).
 
 Part 2, a sweep on every core: 1,000 ten-second AFC scenarios (c: 10 values x the 4 disturbance
@@ -25,8 +27,8 @@ bare-stepping ceiling: the same batches compiled and stepped bare on as many spa
 processes, also end to end. Interleaved, best of min(repeats, 2). The package's bytecode is written
 first, as an install writes it (`installed_bytecode`), so that the workers import it as installed.
 
-    python benchmarks/throughput.py [--repeats 3] [--quick] [--arms two_link,three_link,puma560]
-                                    [--json benchmarks/throughput.json]
+    python benchmarks/throughput.py [--repeats 3] [--fast-repeats 5] [--quick]
+                                    [--arms two_link,three_link,puma560] [--json benchmarks/throughput.json]
 """
 
 from __future__ import annotations
@@ -155,7 +157,9 @@ def compiled_ceilings(run: BatchRun, controller: str) -> tuple[float, float]:
     return bare, share
 
 
-def per_batch(sizes: list[int], repeats: int, quick: bool, arm: Arm, controller: str) -> list[dict[str, object]]:
+def per_batch(sizes: list[int], repeats: int, fast_repeats: int, quick: bool, arm: Arm,
+              controller: str) -> list[dict[str, object]]:
+    """Per batch size: µs per arm-step of each engine and each baseline (best of its samples), and their ratios."""
     rows: list[dict[str, object]] = []
     for n in sizes:
         n_steps = int(min(20_000, max(1_000, 500_000 // n)) // (4 if quick else 1))
@@ -165,19 +169,21 @@ def per_batch(sizes: list[int], repeats: int, quick: bool, arm: Arm, controller:
             BatchRun(batch_scenarios(n, 10, arm, controller), engine="compiled").run()
         for _ in range(repeats):
             for engine in ENGINES:
-                run = BatchRun(batch_scenarios(n, n_steps, arm, controller), engine=engine)
-                start = time.perf_counter()
-                results = run.run()
-                times[engine].append(time.perf_counter() - start)
-                assert run.engine_used == engine
-                if not all(r.stable for r in results):  # a batch whose arms stop early would time nothing
-                    raise SystemExit(f"{controller} on {arm.name} at {n} arms: not every scenario is stable")
-            times["bare"].append(bare_step_time(run))
-            times["bare_timed"].append(bare_step_time(run, timed=True))
-            if HAVE_NUMBA:
-                bare_compiled, share = compiled_ceilings(run, controller)
-                times["bare_compiled"].append(bare_compiled)
-                times["mujoco_share"].append(share)
+                for _ in range(1 if engine == "numpy" else fast_repeats):
+                    run = BatchRun(batch_scenarios(n, n_steps, arm, controller), engine=engine)
+                    start = time.perf_counter()
+                    results = run.run()
+                    times[engine].append(time.perf_counter() - start)
+                    assert run.engine_used == engine
+                    if not all(r.stable for r in results):  # a batch whose arms stop early would time nothing
+                        raise SystemExit(f"{controller} on {arm.name} at {n} arms: not every scenario is stable")
+            for _ in range(fast_repeats):
+                times["bare"].append(bare_step_time(run))
+                times["bare_timed"].append(bare_step_time(run, timed=True))
+                if HAVE_NUMBA:
+                    bare_compiled, share = compiled_ceilings(run, controller)
+                    times["bare_compiled"].append(bare_compiled)
+                    times["mujoco_share"].append(share)
         arm_steps = n * n_steps
         us = {name: 1e6 * min(t) / arm_steps for name, t in times.items() if t}
         row: dict[str, object] = {"arm": arm.name, "controller": controller, "arms": n, "steps": n_steps,
@@ -258,6 +264,8 @@ def sweep_vs_ceiling(workers: int, duration_s: float, repeats: int) -> dict[str,
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--fast-repeats", type=int, default=5,
+                        help="samples per repeat of the compiled engine and each baseline (short runs: noisier)")
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--quick", action="store_true", help="shorter runs (2 s sweep scenarios)")
     parser.add_argument("--arms", default=",".join(SHIPPED_ARMS), help="arms of part 1, comma-separated")
@@ -269,7 +277,7 @@ def main() -> None:
     print(f"one batch, one process (closed loop on {', '.join(ENGINES)} vs bare mj_step of the same batch):")
     # PD with the paper's gains holds only the paper's arm (README: the gains do not carry over)
     rows = [row for name in args.arms.split(",") for controller in (("afc", "pd") if name == DEFAULT_ARM else ("afc",))
-            for row in per_batch([1, 16, 256], args.repeats, args.quick, load_arm(name), controller)]
+            for row in per_batch([1, 16, 256], args.repeats, args.fast_repeats, args.quick, load_arm(name), controller)]
     sweep = None
     if not args.no_sweep:
         print("a 1,000-scenario sweep on every core (vs the same batches stepped bare):")
@@ -289,6 +297,7 @@ def main() -> None:
         "load_average_at_start": list(LOAD_AT_START),
         "package_bytecode_compiled_first": bytecode,
         "repeats": args.repeats,
+        "fast_repeats": args.fast_repeats,
         "quick": args.quick,
         "per_batch": rows,
         "arm_c": ARM_C,
