@@ -194,7 +194,7 @@ def per_batch(sizes: list[int], repeats: int, fast_repeats: int, quick: bool, ar
             row["compiled_over_bare_compiled"] = us["bare_compiled"] / us["compiled"]
             row["compiled_over_mujoco_share"] = us["mujoco_share"] / us["compiled"]
         rows.append(row)
-        ratios = " ".join(f"{engine} {ratio:.2f}" for engine, ratio in row["over_bare"].items())  # type: ignore[union-attr]
+        ratios = " ".join(f"{engine} {ratio:.2f}" for engine, ratio in row["over_bare"].items())  # type: ignore[attr-defined]
         print(f"  {arm.name:10s} {controller:3s} {n:4d} arms x {n_steps:6d} steps [us/arm-step]: "
               + " ".join(f"{name} {value:.2f}" for name, value in us.items())
               + f" | /bare: {ratios}"
