@@ -16,9 +16,10 @@ arms without the closed form, `mj_kinematics` for the tip, except in the split s
 instant's `mj_step1` places it) from a compiled loop with nothing in
 between: the closed loop's limit. Repeats are interleaved and the best of each is kept; within each of the
 --repeats rounds the compiled engine and every baseline run --fast-repeats times (a one-arm run of theirs
-lasts about 0.1 s, where one slow moment of the shared host moves the figure by 10 %), the numpy engine
-once (its runs last seconds). The machine is shared and noisy, so read the ratios. Compile time is not in these figures (the compiled loop is loaded
-from numba's cache; benchmarks/bench_speed.py reports compile and load times).
+lasts about 0.1 s: timed once a round, AFC on one paper's arm read 0.85 and 1.08 of bare in two runs of
+2026-12-24), the numpy engine once (its runs last seconds). The machine is shared and noisy, so read the
+ratios. Compile time is not in these figures (the compiled loop is loaded from numba's cache;
+benchmarks/bench_speed.py reports compile and load times).
 
 Part 2, a sweep on every core: 1,000 ten-second AFC scenarios (c: 10 values x the 4 disturbance
 cases x payload_mass_kg: 25 values, RK4, 1 ms) through `run_sweep` with the local executor,

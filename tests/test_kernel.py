@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -322,8 +323,6 @@ def test_the_bounds_loops_agree_with_their_numpy_forms_on_every_kind_of_value():
 def _refcount_calls(compiled) -> int:
     """Calls of NRT_incref / NRT_decref in the LLVM of a compiled function and what it calls (not in its Python
     wrapper, which unboxes the arguments)."""
-    import re
-
     (ir,) = compiled.inspect_llvm().values()
     bodies = [body for body in ir.split("\ndefine ")[1:] if "cpython" not in body.split("(", 1)[0]]
     return sum(len(re.findall(r"call void @NRT_(?:incref|decref)", body)) for body in bodies)

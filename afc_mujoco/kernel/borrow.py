@@ -2,8 +2,8 @@
 
 numba counts the owners of every array it handles: each view taken, each array read from a tuple, each
 law's argument may raise and lower a count (`NRT_incref`/`NRT_decref`), where its pruning pass does not
-cancel the pair. Each is a locked (atomic) instruction; a one-arm AFC step made 168 of them, a fifth of
-its time (`perf` on benchmarks/throughput.py's batch). The loop's arrays all come from the Python caller,
+cancel the pair. Each is a locked (atomic) instruction; a one-arm AFC step made 168 of them, and makes
+none with its arrays borrowed (benchmarks/loop_refcounts.py). The loop's arrays all come from the Python caller,
 which owns them until the call returns, so inside the call nothing needs counting: `borrowed(x)` is x with
 every array in it (in tuples, in named tuples, at any depth) seen as not owned by numba (no meminfo, as an
 array numba makes from a bare pointer with `numba.carray`). Counting one of those is a test of a null
