@@ -320,6 +320,57 @@ def test_the_bounds_loops_agree_with_their_numpy_forms_on_every_kind_of_value():
         assert _at_most_loop(values.reshape(-1), 2.0) == at_most(values.reshape(-1), 2.0), values
 
 
+def test_the_fused_loops_give_the_bits_of_their_numpy_forms():
+    """`cos_sin`, `widen` and `difference_quotient` are primitives (numpy: a ufunc per operation; numba: one loop):
+    both forms, compiled and from Python, give the same bits, on angles of every size (where LLVM's one sincos
+    call must be libm's cos and sin) and on peaks with NaN, signed zeros and infinities."""
+    import numba
+
+    from afc_mujoco.kernel.law import register_laws
+    from afc_mujoco.kernel.steps import (
+        _cos_sin_loop,
+        _difference_quotient_loop,
+        _widen_loop,
+        cos_sin,
+        difference_quotient,
+        widen,
+    )
+
+    register_laws()
+    rng = np.random.default_rng(5)
+    angles = np.concatenate([rng.uniform(-7.0, 7.0, 200_000), rng.uniform(-1e6, 1e6, 2_000),
+                             10.0 ** rng.uniform(-300, 300, 2_000),
+                             [0.0, -0.0, np.pi, -np.pi / 2, 1e300, np.inf, -np.inf, np.nan]]).reshape(2, -1)
+    with np.errstate(invalid="ignore"):  # cos and sin of ±inf: NaN
+        expected = np.cos(angles), np.sin(angles)
+    for form in (numba.njit(_cos_sin_loop), numba.njit(lambda a, c, s: cos_sin(a, c, s)), cos_sin):
+        got = np.empty_like(angles), np.empty_like(angles)
+        with np.errstate(invalid="ignore"):
+            form(angles, *got)
+        for a, b in zip(got, expected):
+            np.testing.assert_array_equal(a.view(np.int64), b.view(np.int64))  # bits: signed zeros and NaN too
+
+    special = np.array([0.0, -0.0, 1.0, -1.0, np.inf, -np.inf, np.nan])
+    values = rng.choice(special, size=(400, 3)) * rng.uniform(0.5, 2.0, size=(400, 3))
+    for form in (numba.njit(_widen_loop), numba.njit(lambda h, lo, v: widen(h, lo, v))):
+        high, low, high_np, low_np = (rng.choice(special, size=(400, 3)) for _ in range(4))
+        high_np[:], low_np[:] = high, low
+        form(high, low, values)
+        widen(high_np, low_np, values)
+        np.testing.assert_array_equal(high, high_np)  # (NaN where both are NaN; 0.0 and -0.0 compare equal)
+        np.testing.assert_array_equal(low, low_np)
+
+    x, last = rng.normal(size=(5, 2)), rng.normal(size=(5, 2))
+    last_np, out_np = last.copy(), np.empty((5, 2))
+    difference_quotient(x, last_np, 1e-3, out_np)
+    for form in (_difference_quotient_loop, numba.njit(_difference_quotient_loop)):
+        mine_last, out = last.copy(), np.empty((5, 2))
+        form(x, mine_last, 1e-3, out)
+        np.testing.assert_array_equal(out.view(np.int64), out_np.view(np.int64))
+        np.testing.assert_array_equal(mine_last, x)
+    np.testing.assert_array_equal(last_np, x)
+
+
 def _refcount_calls(compiled) -> int:
     """Calls of NRT_incref / NRT_decref in the LLVM of a compiled function and what it calls (not in its Python
     wrapper, which unboxes the arguments)."""

@@ -81,6 +81,55 @@ def at_most(values: np.ndarray, bound: float) -> bool:
     return bool(np.max(values) <= bound)
 
 
+def _widen_loop(high: np.ndarray, low: np.ndarray, values: np.ndarray) -> None:
+    for i in range(values.shape[0]):
+        for j in range(values.shape[1]):
+            v = values[i, j]
+            if not (high[i, j] >= v or v != v):  # numpy's fmax(high, v): high, unless v is above it or high is NaN
+                high[i, j] = v
+            if not (low[i, j] <= v or v != v):
+                low[i, j] = v
+
+
+@primitive(_widen_loop)
+def widen(high: np.ndarray, low: np.ndarray, values: np.ndarray) -> None:
+    """Running peaks of a 2-D array, NaN skipped: high ← fmax(high, values), low ← fmin(low, values) (numpy: the
+    two ufuncs; numba: one loop, one comparison each)."""
+    np.fmax(high, values, high)
+    np.fmin(low, values, low)
+
+
+def _difference_quotient_loop(x: np.ndarray, last: np.ndarray, period: float, out: np.ndarray) -> None:
+    for i in range(x.shape[0]):
+        for j in range(x.shape[1]):
+            out[i, j] = (x[i, j] - last[i, j]) / period
+            last[i, j] = x[i, j]
+
+
+@primitive(_difference_quotient_loop)
+def difference_quotient(x: np.ndarray, last: np.ndarray, period: float, out: np.ndarray) -> None:
+    """(x − last) / period into out, then last ← x, for 2-D arrays (numpy: three calls; numba: one loop)."""
+    np.subtract(x, last, out)
+    np.divide(out, period, out)
+    last[:, :] = x
+
+
+def _cos_sin_loop(angles: np.ndarray, cos_out: np.ndarray, sin_out: np.ndarray) -> None:
+    for i in range(angles.shape[0]):
+        for j in range(angles.shape[1]):
+            a = angles[i, j]
+            cos_out[i, j] = np.cos(a)
+            sin_out[i, j] = np.sin(a)
+
+
+@primitive(_cos_sin_loop)
+def cos_sin(angles: np.ndarray, cos_out: np.ndarray, sin_out: np.ndarray) -> None:
+    """cos and sin of a 2-D array [rad] into two buffers (numpy: np.cos, np.sin; numba: one loop, which LLVM
+    makes one libm sincos call per angle, the bits of cos and sin, tested)."""
+    np.cos(angles, cos_out)
+    np.sin(angles, sin_out)
+
+
 @law
 def drive(command: np.ndarray, ctrl: np.ndarray, lagged: bool, lag_step: np.ndarray, beta: np.ndarray,
           no_lag: np.ndarray, current_high: np.ndarray, current_low: np.ndarray) -> None:
@@ -91,8 +140,7 @@ def drive(command: np.ndarray, ctrl: np.ndarray, lagged: bool, lag_step: np.ndar
         np.multiply(lag_step, beta, lag_step)
         np.add(ctrl, lag_step, ctrl)
         ctrl[:, :] = np.where(no_lag, command, ctrl)
-    np.fmax(current_high, ctrl, current_high)  # fmax: NaN skipped, but a NaN current freezes the arm (no peak)
-    np.fmin(current_low, ctrl, current_low)
+    widen(current_high, current_low, ctrl)  # NaN skipped, but a NaN current freezes the arm (no peak)
 
 
 @law
@@ -105,9 +153,7 @@ def read_sensors(k: int, substeps: int, period: float, in_order: bool, sensor_to
     else:
         torque_measured.reshape(-1)[:] = sensordata[sensor_adr]
     if (k + 1) % substeps == 0:
-        np.subtract(qd, last_qd, qdd_measured)
-        np.divide(qdd_measured, period, qdd_measured)
-        last_qd[:, :] = qd
+        difference_quotient(qd, last_qd, period, qdd_measured)
 
 
 FINITE = float(np.finfo(float).max)  # |x| within it: finite

@@ -10,7 +10,7 @@ import numpy as np
 from afc_mujoco.arms.kinematics import TwoLinkKinematics
 from afc_mujoco.kernel.law import law
 from afc_mujoco.kernel.mujoco_c import mj_kinematics
-from afc_mujoco.kernel.steps import take_rows
+from afc_mujoco.kernel.steps import cos_sin, take_rows
 from afc_mujoco.sim.metrics import ErrorAccumulator
 
 
@@ -48,8 +48,7 @@ def two_link_track_error(q: np.ndarray, desired: np.ndarray, out: np.ndarray, an
     """|p_desired − p(q)| (n,) into out for the two-link arm; buffers angles (2, n), trig (2, 2, n), offset (2, n)."""
     angles[0, :] = q[:, 0]
     np.add(q[:, 0], q[:, 1], angles[1])
-    np.cos(angles, trig[0])
-    np.sin(angles, trig[1])
+    cos_sin(angles, trig[0], trig[1])
     np.multiply(trig, lengths, trig)
     np.add(base, trig[:, 0], offset)  # base + l1 (cos θ1, sin θ1)
     np.add(offset, trig[:, 1], offset)  # + l2 (cos θ12, sin θ12): the end point
