@@ -35,8 +35,11 @@ from afc_mujoco.sim.simulation import ScenarioResult, simulate
 DEFAULT_BATCH_SIZE = 256  # arms per MuJoCo model: per-step Python costs are spread over many arms
 MIN_SPLIT_ARMS = 4  # a batch is split to feed idle workers only while its parts keep this many arms
 # A batch of n arms costs about (36 + 3.3 n) µs per step on a 2-core machine (16 and 8 arms, 100 s,
-# RK4 at 1 ms): moving an arm-step to another core saves ARM_STEP_S; starting the pool of worker
-# processes (spawn, imports) costs WORKER_START_S, so a lone batch is cut only when that saves more.
+# RK4 at 1 ms, numpy engine): moving an arm-step to another core saves ARM_STEP_S; starting the pool of
+# worker processes (spawn, imports) costs WORKER_START_S, so a lone batch is cut only when that saves more.
+# The compiled engine steps an arm in about 2 µs (benchmarks/throughput.json) and its workers start numba
+# too, so its break-even lies elsewhere (not measured); the plan does not follow the engine, so that a
+# sweep's folder (plan.json, its batches) is the same on both.
 ARM_STEP_S = 3.3e-6
 WORKER_START_S = 1.0
 
