@@ -15,6 +15,7 @@ so every executor gives the same numbers.
 
 from __future__ import annotations
 
+import gc
 import math
 import multiprocessing
 import os
@@ -255,11 +256,18 @@ class DaskExecutor:
             raise ClusterError("the dask executor needs the extra 'cluster': pip install 'afc-mujoco[cluster]'") from None
         self.address = address
         if address is not None:
+            failure = None
             try:
                 with Client(address, timeout=connect_timeout_s) as client:
                     threads = sum(client.nthreads().values())
             except Exception as error:  # a bad address is a ValueError, TypeError, ...; no answer an OSError
-                raise ClusterError(f"cannot reach the Dask scheduler '{address}': {error}") from None
+                failure = f"cannot reach the Dask scheduler '{address}': {error}"
+            if failure is not None:
+                # The half-made Client closes its event loop when collected: collect it now, not at a moment
+                # when the garbage collector interrupts a later Client's start (whose lock its close then
+                # waits for: a deadlock in distributed 2026.11, seen in the test suite).
+                gc.collect()
+                raise ClusterError(failure)
             workers = workers if workers is not None else max(threads, 1)
         self.workers = workers if workers is not None else (os.cpu_count() or 1)
         if self.workers < 1:
