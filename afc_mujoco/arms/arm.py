@@ -214,7 +214,7 @@ def _torque_sensors(model: mujoco.MjModel, joints: list[int], where: str) -> Non
 def torque_sensors_of(model: mujoco.MjModel, joint: int) -> list[int]:
     """The ids of the joint-torque sensors (`jointactuatorfrc`) of joint id `joint` (one in a checked arm)."""
     found = (model.sensor_type == mujoco.mjtSensor.mjSENS_JOINTACTFRC) & (model.sensor_objid == joint)
-    return [int(s) for s in np.flatnonzero(found)]  # (a loop over the sensors in Python: 2 ms per joint at 256 arms)
+    return [int(s) for s in np.flatnonzero(found)]  # (a Python loop over the sensors: 2 ms per joint at 250 arms)
 
 
 def _home(model: mujoco.MjModel) -> np.ndarray:
