@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import json
 import sys
 
@@ -41,6 +42,24 @@ def test_sweep_command_runs_on_dask(monkeypatch, capsys, tmp_path):
 def test_unreachable_scheduler_fails_before_the_sweep_starts():
     with pytest.raises(ClusterError, match="^cannot reach the Dask scheduler 'tcp://127.0.0.1:9': "):
         DaskExecutor("tcp://127.0.0.1:9", connect_timeout_s=1.0)
+
+
+@pytest.mark.parametrize("address", ["foo", "tcp://[::1", "tcp://127.0.0.1:notaport"])
+def test_a_failed_connection_leaves_no_client_to_the_garbage_collector(address):
+    """A Client that failed to connect closes its event loop when collected; collected at a random later
+    moment, inside another Client's start, that close deadlocked (distributed 2026.11): the executor collects
+    it before it raises. With the collector off, nothing of it may be left alive."""
+    from distributed import Client
+
+    gc.collect()
+    gc.disable()
+    try:
+        with pytest.raises(ClusterError):
+            DaskExecutor(address, connect_timeout_s=2)
+        alive = [o for o in gc.get_objects() if isinstance(o, Client)]
+    finally:
+        gc.enable()
+    assert alive == []
 
 
 def test_an_existing_scheduler_by_address(tmp_path):
