@@ -372,6 +372,28 @@ def test_a_controller_given_by_file_is_swept_with_its_own_parameters_on_worker_p
     assert f"{path.resolve()}:Stiff" in CONTROLLERS.loaded_references()
 
 
+def test_local_workers_hand_back_every_result_and_every_progress_step():
+    """Pool workers exit without the interpreter's teardown (`executors._exit_without_teardown`): only after
+    multiprocessing has flushed their queues, so no result and no progress step is lost, and the numbers are
+    those of the batches run in this process."""
+    scenarios = scenarios_of(build_spec(params=["afc.c=0.5,0.8,1.5", "disturbance=none,torque,harmonic",
+                                                 "duration_s=1.5"]).points())
+    batches = plan_batches(scenarios, batch_size=2, workers=2)
+    assert len(batches) == 5
+    finished: dict[int, list[tuple[object, ...]]] = {}
+    steps: list[int] = []
+
+    def outcomes(results):
+        return [(r.stable, r.diverged_at_s, r.metrics) for r in results]
+
+    def keep(batch, results):
+        finished[batch.batch_id] = outcomes(results)
+
+    _within(WORKER_TIMEOUT_S, lambda: LocalExecutor(2).run(batches, keep, steps.append))
+    assert finished == {b.batch_id: outcomes(run_batch(b)) for b in batches}
+    assert sum(steps) == sum(b.arm_steps for b in batches) and len(steps) >= len(batches)
+
+
 # --- files --------------------------------------------------------------------------------------
 
 GRID = ["afc.c=0.5,0.8,1.5", "disturbance=none,torque", "payload_mass_kg=0.1,0.4", SHORT]

@@ -15,12 +15,14 @@ so every executor gives the same numbers.
 
 from __future__ import annotations
 
+import atexit
 import gc
 import math
 import multiprocessing
 import os
 import queue as queue_module
 import signal
+import sys
 import uuid
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -154,6 +156,7 @@ def _worker_start(progress_queue: Any, parts: tuple[tuple[str, ...], tuple[str, 
     about diverging arms are silenced, as in the command's own process."""
     global _progress_queue, _load_error
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    atexit.register(_exit_without_teardown)
     silence_mujoco_warnings()
     _progress_queue = progress_queue
     try:
@@ -164,6 +167,18 @@ def _worker_start(progress_queue: Any, parts: tuple[tuple[str, ...], tuple[str, 
             DISTURBANCES.load(reference)
     except AfcMujocoError as error:  # reported by the first batch: a failing initializer would hang the pool
         _load_error = str(error)
+
+
+def _exit_without_teardown() -> None:
+    """A pool worker's last exit handler: exit at once. By then the worker has handed back its results and
+    multiprocessing has flushed its queues (`Process._bootstrap`); what remains is the interpreter's
+    teardown, freeing what numba, MuJoCo and numpy hold, which the sweep would wait for (`pool.join`)."""
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(0)
 
 
 def _worker_run(batch: Batch) -> list[ScenarioResult]:
