@@ -25,7 +25,7 @@ Part 2, a sweep on every core: 1,000 ten-second AFC scenarios (c: 10 values x th
 cases x payload_mass_kg: 25 values, RK4, 1 ms) through `run_sweep` with the local executor,
 timed end to end (worker start-up, model compilation and result files included), against the
 bare-stepping ceiling: the same batches compiled and stepped bare on as many spawned worker
-processes, also end to end. Interleaved, best of min(repeats, 2). The package's bytecode is written
+processes (which import no numba: before 2026-12-25 they did, 0.3 s each), also end to end. Interleaved, best of min(repeats, 2). The package's bytecode is written
 first, as an install writes it (`installed_bytecode`), so that the workers import it as installed.
 
     python benchmarks/throughput.py [--repeats 3] [--fast-repeats 5] [--quick]
@@ -69,7 +69,9 @@ SWEEP_PARAMS = ("c=0.45:0.9:10", "disturbance=none,torque,spring,harmonic", "pay
 ARM_C = {"two_link": 0.8, "three_link": 0.25, "puma560": 0.8}  # inside each arm's stable range (README)
 ENGINES = ("numpy", "compiled") if HAVE_NUMBA else ("numpy",)
 
-if HAVE_NUMBA:
+# Not where this file is imported as a module: the bare ceiling's spawned workers import it as __mp_main__
+# (and sweep_worker.py as throughput), and a bare process imports no numba (its start would count as bare).
+if HAVE_NUMBA and __name__ == "__main__":
     import numba
 
     from afc_mujoco.kernel.law import register_laws
