@@ -153,7 +153,8 @@ def loaded_parts() -> tuple[tuple[str, ...], tuple[str, ...]]:
 def _worker_start(progress_queue: Any, parts: tuple[tuple[str, ...], tuple[str, ...]] = ((), ())) -> None:
     """Pool worker set-up: Ctrl-C is the parent's to handle; progress goes back through a queue; the
     user's parts are loaded first, so that batches naming them can be unpickled; MuJoCo's warnings
-    about diverging arms are silenced, as in the command's own process."""
+    about diverging arms are silenced, as in the command's own process; the worker will exit without the
+    interpreter's teardown (`_exit_without_teardown`)."""
     global _progress_queue, _load_error
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     atexit.register(_exit_without_teardown)
@@ -170,9 +171,11 @@ def _worker_start(progress_queue: Any, parts: tuple[tuple[str, ...], tuple[str, 
 
 
 def _exit_without_teardown() -> None:
-    """A pool worker's last exit handler: exit at once. By then the worker has handed back its results and
-    multiprocessing has flushed its queues (`Process._bootstrap`); what remains is the interpreter's
-    teardown, freeing what numba, MuJoCo and numpy hold, which the sweep would wait for (`pool.join`)."""
+    """A pool worker's exit: at once, once its output is flushed. By then the worker has handed back its results
+    and multiprocessing has flushed its queues (`Process._bootstrap`); what remains is the interpreter's
+    teardown, freeing what numba, MuJoCo and numpy hold, which the sweep would wait for (`pool.join`, 0.4 s).
+    Registered as the worker starts, it runs after the exit handlers registered later (numba's) and skips those
+    registered before it (multiprocessing's own, whose work is done by then)."""
     for stream in (sys.stdout, sys.stderr):
         try:
             stream.flush()
