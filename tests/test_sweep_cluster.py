@@ -51,15 +51,19 @@ def test_a_failed_connection_leaves_no_client_to_the_garbage_collector(address):
     it before it raises. With the collector off, nothing of it may be left alive."""
     from distributed import Client
 
+    def clients() -> dict[int, object]:  # (type(), not isinstance: a dead weak proxy raises on the latter)
+        return {id(o): o for o in gc.get_objects() if issubclass(type(o), Client)}
+
     gc.collect()
     gc.disable()
     try:
+        before = clients()  # an earlier test's, still referenced
         with pytest.raises(ClusterError):
             DaskExecutor(address, connect_timeout_s=2)
-        alive = [o for o in gc.get_objects() if isinstance(o, Client)]
+        left = [o for key, o in clients().items() if key not in before]
     finally:
         gc.enable()
-    assert alive == []
+    assert left == []
 
 
 def test_an_existing_scheduler_by_address(tmp_path):
