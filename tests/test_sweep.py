@@ -373,7 +373,7 @@ def test_a_controller_given_by_file_is_swept_with_its_own_parameters_on_worker_p
 
 
 def test_local_workers_hand_back_every_result_and_every_progress_step():
-    """Pool workers exit without the interpreter's teardown (`executors._exit_without_teardown`): only after
+    """Pool workers exit without the interpreter's teardown (`process_exit.exit_at_once`): only after
     multiprocessing has flushed their queues, so no result and no progress step is lost, and the numbers are
     those of the batches run in this process."""
     scenarios = scenarios_of(build_spec(params=["afc.c=0.5,0.8,1.5", "disturbance=none,torque,harmonic",

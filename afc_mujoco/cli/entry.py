@@ -22,6 +22,8 @@ import sys
 import threading
 from typing import Any, NoReturn
 
+from afc_mujoco.process_exit import exit_at_once
+
 RECORDING_COMMANDS = ("bench", "run")  # they write recording.rrd unless told --no-record
 
 
@@ -97,9 +99,4 @@ def exit_now(code: int) -> NoReturn:
     if any(not t.daemon for t in threading.enumerate() if t is not threading.main_thread()):
         sys.exit(code)
     atexit._run_exitfuncs()  # the recording processes kept, logging's, Dask's
-    for stream in (sys.stdout, sys.stderr):
-        try:
-            stream.flush()
-        except (OSError, ValueError):  # a closed pipe (`| head`), a closed stream
-            pass
-    os._exit(code)
+    exit_at_once(code)

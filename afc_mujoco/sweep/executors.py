@@ -22,7 +22,6 @@ import multiprocessing
 import os
 import queue as queue_module
 import signal
-import sys
 import uuid
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -32,6 +31,7 @@ from afc_mujoco.controllers import CONTROLLERS
 from afc_mujoco.disturbances import DISTURBANCES
 from afc_mujoco.errors import AfcMujocoError
 from afc_mujoco.mujoco_warnings import silence_mujoco_warnings
+from afc_mujoco.process_exit import exit_at_once
 from afc_mujoco.sim.scenario import Scenario
 from afc_mujoco.sim.simulation import ScenarioResult, simulate
 
@@ -154,10 +154,12 @@ def _worker_start(progress_queue: Any, parts: tuple[tuple[str, ...], tuple[str, 
     """Pool worker set-up: Ctrl-C is the parent's to handle; progress goes back through a queue; the
     user's parts are loaded first, so that batches naming them can be unpickled; MuJoCo's warnings
     about diverging arms are silenced, as in the command's own process; the worker will exit without the
-    interpreter's teardown (`_exit_without_teardown`)."""
+    interpreter's teardown (`exit_at_once`), which the sweep would wait for in `pool.join` (0.4 s)."""
     global _progress_queue, _load_error
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    atexit.register(_exit_without_teardown)
+    # Registered now, it runs after the exit handlers registered later (numba's) and skips those registered
+    # before (multiprocessing's own, whose work `Process._bootstrap` has done: results sent, queues flushed).
+    atexit.register(exit_at_once, 0)
     silence_mujoco_warnings()
     _progress_queue = progress_queue
     try:
@@ -168,20 +170,6 @@ def _worker_start(progress_queue: Any, parts: tuple[tuple[str, ...], tuple[str, 
             DISTURBANCES.load(reference)
     except AfcMujocoError as error:  # reported by the first batch: a failing initializer would hang the pool
         _load_error = str(error)
-
-
-def _exit_without_teardown() -> None:
-    """A pool worker's exit: at once, once its output is flushed. By then the worker has handed back its results
-    and multiprocessing has flushed its queues (`Process._bootstrap`); what remains is the interpreter's
-    teardown, freeing what numba, MuJoCo and numpy hold, which the sweep would wait for (`pool.join`, 0.4 s).
-    Registered as the worker starts, it runs after the exit handlers registered later (numba's) and skips those
-    registered before it (multiprocessing's own, whose work is done by then)."""
-    for stream in (sys.stdout, sys.stderr):
-        try:
-            stream.flush()
-        except (OSError, ValueError):
-            pass
-    os._exit(0)
 
 
 def _worker_run(batch: Batch) -> list[ScenarioResult]:
