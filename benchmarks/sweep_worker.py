@@ -6,9 +6,9 @@ worker does with the first 250-arm batch of throughput.py's 1,000-scenario sweep
 the package's imports, the compiled engine's start (numba's import and the cached loop's load,
 through a batch of one arm per disturbance kind of the big batch, stepped 10 times: the same loop),
 the batch's build (`BatchRun`: model, reference, parts), its loop (`BatchRun.run`) and the pickling
-of its results (what the pool sends back). A second spawned process does what the sweep's bare
+of its results (what the pool sends back); making the batch is not timed (a worker receives it). A second spawned process does what the sweep's bare
 ceiling does with the same batch (throughput.py: imports, build, bare `mj_step` from Python). Best
-of --repeats, the two interleaved. The loop is loaded from numba's cache (run throughput.py or the
+of --repeats by total, the two interleaved. The loop is loaded from numba's cache (run throughput.py or the
 sweep once first, or the first repeat compiles it: the best of several is then the cached one).
 
     python benchmarks/sweep_worker.py [--repeats 3] [--json benchmarks/sweep_worker.json]
@@ -29,12 +29,17 @@ from typing import Any
 
 from installed_bytecode import compile_package
 
-SWEEP_PARAMS = ("c=0.45:0.9:10", "disturbance=none,torque,spring,harmonic", "payload_mass_kg=0:0.6:25",
-                "duration_s=10.0")  # throughput.py's sweep
 PHASES = {
     "closed loop": ("start", "imports", "engine start", "build", "loop", "results"),
     "bare": ("start", "imports", "build", "bare steps"),
 }
+
+
+def _sweep_params() -> list[str]:
+    """throughput.py's sweep of ten-second scenarios (imported when called: not among a worker's timed imports)."""
+    from throughput import SWEEP_PARAMS
+
+    return [*SWEEP_PARAMS, "duration_s=10.0"]
 
 
 def _first_batch() -> list[Any]:
@@ -42,44 +47,46 @@ def _first_batch() -> list[Any]:
     from afc_mujoco.sweep.parameters import scenarios_of
     from afc_mujoco.sweep.spec import build_spec
 
-    scenarios = scenarios_of(build_spec(params=list(SWEEP_PARAMS)).points())
+    scenarios = scenarios_of(build_spec(params=_sweep_params()).points())
     return list(plan_batches(scenarios, batch_size=DEFAULT_BATCH_SIZE, workers=2)[0].scenarios)
 
 
 def _closed_loop(started: float, report: Any) -> None:
-    """A worker's phases [s] onto report, each from the end of the one before."""
-    marks = [started, time.time()]
+    """A worker's phases [s] onto report (the batch's planning excluded: a worker receives it made)."""
+    running = time.time()
     import afc_mujoco.sweep.run  # noqa: F401  (what a worker imports to unpickle a batch and run it)
     from afc_mujoco.sim.simulation import BatchRun, simulate
 
-    scenarios = _first_batch()  # not timed: a worker receives its batch made
-    marks.append(time.time())
+    imported = time.time()
+    scenarios = _first_batch()
+    planned = time.time()
     one_per_kind = {repr(s.disturbances): s for s in scenarios}.values()  # the batch's parts: the same loop
     simulate([replace(s, simulation=replace(s.simulation, duration_s=10 * s.simulation.timestep_s))
               for s in one_per_kind])
-    start = time.time()
+    engine = time.time()
     run = BatchRun(scenarios)
     built = time.time()
     results = run.run()
     ran = time.time()
     pickle.dumps(results)
-    marks += [start, built, ran, time.time()]
-    report.put([b - a for a, b in zip(marks, marks[1:], strict=False)])
+    report.put([running - started, imported - running, engine - planned, built - engine, ran - built,
+                time.time() - ran])
 
 
 def _bare(started: float, report: Any) -> None:
-    marks = [started, time.time()]
+    """The ceiling's worker's phases [s] onto report, as `_closed_loop`'s."""
+    running = time.time()
     from throughput import bare_step_time  # as the ceiling's workers do (throughput.py is their main module)
 
     from afc_mujoco.sim.simulation import BatchRun
 
+    imported = time.time()
     scenarios = _first_batch()
-    marks.append(time.time())
+    planned = time.time()
     run = BatchRun(scenarios)
-    marks.append(time.time())
+    built = time.time()
     bare_step_time(run)
-    marks.append(time.time())
-    report.put([b - a for a, b in zip(marks, marks[1:], strict=False)])
+    report.put([running - started, imported - running, built - planned, time.time() - built])
 
 
 def _phases(target: Any) -> list[float]:
@@ -115,7 +122,7 @@ def main() -> None:
     if args.json is not None:
         args.json.write_text(json.dumps({
             "what": f"one {n}-arm batch of throughput.py's sweep in a spawned process, phase by phase [s]",
-            "sweep": list(SWEEP_PARAMS),
+            "sweep": _sweep_params(),
             "machine": f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}",
             "load_average_at_start": load,
             "engine": os.environ.get("AFC_MUJOCO_ENGINE", "auto"),
