@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import multiprocessing
 import os
 import signal
 import subprocess
@@ -21,7 +22,7 @@ from afc_mujoco.controllers.dynamics import DynamicsModel
 from afc_mujoco.outputs import FolderTaken
 from afc_mujoco.sim.scenario import INTEGRATORS, Scenario, SimulationSettings
 from afc_mujoco.sim.simulation import simulate
-from afc_mujoco.sweep.executors import Batch, LocalExecutor, plan_batches, run_batch
+from afc_mujoco.sweep.executors import Batch, LocalExecutor, SweepWorkerDied, plan_batches, run_batch
 from afc_mujoco.sweep.parameters import SweepError, parameters, scenarios_of
 from afc_mujoco.sweep.run import METRICS, SweepInterrupted, run_sweep
 from afc_mujoco.sweep.spec import build_spec, load_spec_file
@@ -393,6 +394,63 @@ def test_local_workers_hand_back_every_result_and_every_progress_step():
     assert finished == {b.batch_id: outcomes(run_batch(b)) for b in batches}
     assert sum(steps) == sum(b.arm_steps for b in batches) and len(steps) >= len(batches)
 
+
+
+UNGUARDED_SCRIPT = """
+from pathlib import Path
+from afc_mujoco.sweep.executors import LocalExecutor
+from afc_mujoco.sweep.run import run_sweep
+from afc_mujoco.sweep.spec import build_spec
+
+run_sweep(build_spec(params=["afc.c=0.5,0.8", "duration_s=0.05,0.06"]), Path(__file__).with_name("out"),
+          executor=LocalExecutor(2), draw=False)
+"""
+
+
+def test_a_script_without_the_main_guard_gets_an_error_not_a_hang(tmp_path):
+    """Each spawned worker re-runs such a script and dies in it: the sweep ends with an error that says why
+    (multiprocessing.Pool, used before 2026-12-25, started a new worker for ever)."""
+    script = tmp_path / "unguarded.py"
+    script.write_text(UNGUARDED_SCRIPT)
+    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=WORKER_TIMEOUT_S,
+                          cwd=tmp_path)
+    assert done.returncode != 0
+    last = done.stderr.strip().splitlines()[-1]
+    assert last.startswith("afc_mujoco.sweep.executors.SweepWorkerDied: ") and '__name__ == "__main__"' in last
+    assert (tmp_path / "out" / "INCOMPLETE").is_file()
+    assert json.loads((tmp_path / "out" / "results.json").read_text())["complete"] is False
+
+
+def test_a_worker_killed_mid_sweep_ends_it_with_an_error_and_keeps_the_finished_batches(tmp_path):
+    """SIGKILL to one worker (as the kernel's out-of-memory killer sends it): SweepWorkerDied, the other worker
+    is stopped, the finished batches are on disk and --resume finishes the sweep."""
+    spec = build_spec(params=["afc.c=0.4:0.8:5", "disturbance=none,torque", "duration_s=2"])
+    out = tmp_path / "out"
+    box: dict[str, BaseException] = {}
+
+    def sweep():
+        try:
+            run_sweep(spec, out, executor=LocalExecutor(2), batch_size=1, draw=False)
+        except BaseException as error:  # re-raised below, in the test's thread
+            box["error"] = error
+
+    thread = threading.Thread(target=sweep, daemon=True)
+    thread.start()
+    deadline = time.monotonic() + WORKER_TIMEOUT_S
+    while not (out / "batches").is_dir() or not list((out / "batches").glob("batch-*.json")):
+        assert thread.is_alive() and time.monotonic() < deadline
+        time.sleep(0.02)
+    workers = multiprocessing.active_children()
+    assert len(workers) == 2
+    os.kill(workers[0].pid, signal.SIGKILL)
+    thread.join(WORKER_TIMEOUT_S)
+    assert not thread.is_alive(), "the sweep waits for a dead worker"
+    assert isinstance(box.get("error"), SweepWorkerDied) and "resume" in str(box["error"])
+    assert not multiprocessing.active_children()
+    done = json.loads((out / "results.json").read_text())
+    assert done["complete"] is False and 1 <= done["scenarios_done"] < 10
+    outcome = run_sweep(spec, out, executor=LocalExecutor(1), batch_size=1, resume=True, draw=False)
+    assert outcome.complete and outcome.batches_run == 10 - done["scenarios_done"]
 
 # --- files --------------------------------------------------------------------------------------
 

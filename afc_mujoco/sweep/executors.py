@@ -9,7 +9,7 @@ so every executor gives the same numbers.
 
 | executor        | how                                                             |
 | --------------- | --------------------------------------------------------------- |
-| `LocalExecutor` | a pool of worker processes (one per core by default); workers=1 runs in this process |
+| `LocalExecutor` | a pool of worker processes (one per core by default; a worker that dies ends the sweep: `SweepWorkerDied`); workers=1 runs in this process |
 | `DaskExecutor`  | each batch is one task of a Dask `distributed` cluster: a local one it starts, or an existing scheduler's address (the optional extra `cluster`) |
 """
 
@@ -24,6 +24,9 @@ import queue as queue_module
 import signal
 import uuid
 from collections.abc import Callable, Sequence
+from concurrent import futures
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -197,39 +200,51 @@ class LocalExecutor:
             return
         context = multiprocessing.get_context("spawn")  # no fork of a process with threads
         progress_queue = context.Queue()
-        pool = context.Pool(min(self.workers, len(ordered)), initializer=_worker_start,
-                            initargs=(progress_queue, loaded_parts()))
+        # concurrent.futures' pool, not multiprocessing.Pool: a worker that dies (a script without the
+        # `__main__` guard, which every spawned worker re-runs; a crash in C) breaks it, where Pool would
+        # start a new worker for ever
+        pool = ProcessPoolExecutor(min(self.workers, len(ordered)), mp_context=context,
+                                   initializer=_worker_start, initargs=(progress_queue, loaded_parts()))
         try:
-            pending = [(pool.apply_async(_worker_run, (batch,)), batch) for batch in ordered]
+            pending = {pool.submit(_worker_run, batch): batch for batch in ordered}
             while pending:
-                try:
-                    steps = progress_queue.get(timeout=0.1)
-                    while True:
-                        if progress is not None:
-                            progress(steps)
-                        steps = progress_queue.get_nowait()
-                except queue_module.Empty:
-                    pass
-                finished = [(r, b) for r, b in pending if r.ready()]
-                for item in finished:
-                    pending.remove(item)
-                    on_result(item[1], item[0].get())
-            pool.close()
-            _drain(progress_queue, progress)
+                done, _ = futures.wait(pending, timeout=0.1, return_when=futures.FIRST_COMPLETED)
+                _drain(progress_queue, progress, timeout_s=0.0)
+                for future in sorted(done, key=lambda f: (f.exception() is not None, pending[f].batch_id)):
+                    on_result(pending.pop(future), future.result())
+            _drain(progress_queue, progress, timeout_s=0.05)
+        except BrokenProcessPool:
+            _stop_workers(pool)
+            raise SweepWorkerDied(
+                "a sweep worker process ended before handing back its batch (killed, crashed, or a script that "
+                "runs a sweep outside `if __name__ == \"__main__\":`, which every spawned worker re-runs); the "
+                "finished batches are kept: resume the sweep to run the rest") from None
         except BaseException:
-            pool.terminate()
+            _stop_workers(pool)
             raise
         finally:
-            pool.join()
+            pool.shutdown(wait=True, cancel_futures=True)  # joins the workers (ended above if they were running)
             progress_queue.close()
 
 
-def _drain(progress_queue: Any, progress: ProgressCallback | None) -> None:
+class SweepWorkerDied(AfcMujocoError, RuntimeError):
+    """A worker process of the local pool ended (exit, signal, crash) before handing back its batch."""
+
+
+def _stop_workers(pool: ProcessPoolExecutor) -> None:
+    """End the pool's workers now, their running batches with them (Ctrl-C, a failure)."""
+    for process in list((pool._processes or {}).values()):  # no public way before Python 3.14's terminate_workers
+        process.terminate()
+
+
+def _drain(progress_queue: Any, progress: ProgressCallback | None, *, timeout_s: float) -> None:
+    """Pass on the progress steps queued by the workers, waiting up to timeout_s for the first [s]."""
     try:
+        steps = progress_queue.get(timeout=timeout_s) if timeout_s > 0 else progress_queue.get_nowait()
         while True:
-            steps = progress_queue.get(timeout=0.05)
             if progress is not None:
                 progress(steps)
+            steps = progress_queue.get_nowait()
     except queue_module.Empty:
         pass
 
