@@ -15,9 +15,11 @@ plant: `mj_step1`, `mj_forwardSkip` from the velocity stage, `mj_checkAcc`, `mj_
 arms without the closed form, `mj_kinematics` for the tip, except in the split step, where the next
 instant's `mj_step1` places it) from a compiled loop with nothing in
 between: the closed loop's limit. Repeats are interleaved and the best of each is kept; within each of the
---repeats rounds the compiled engine and every baseline run --fast-repeats times (a one-arm run of theirs
-lasts about 0.1 s: timed once a round, AFC on one paper's arm read 0.85 and 1.08 of bare in two runs of
-2026-12-24), the numpy engine once (its runs last seconds). The machine is shared and noisy, so read the
+--repeats rounds the numpy engine runs once (its runs last seconds), then the compiled engine and every
+baseline --fast-repeats times, in turn, one sample of each after the other (a one-arm run of theirs lasts
+about 0.1 s: timed once a round, AFC on one paper's arm read 0.85 and 1.08 of bare in two runs of
+2026-12-24; until 2026-12-25 the compiled engine's samples of a round came all before the baselines', so
+that a slow spell of the shared machine could fall on one side only). The machine is shared and noisy, so read the
 ratios. Compile time is not in these figures (the compiled loop is loaded from numba's cache;
 benchmarks/bench_speed.py reports compile and load times).
 
@@ -160,6 +162,19 @@ def compiled_ceilings(run: BatchRun, controller: str) -> tuple[float, float]:
     return bare, share
 
 
+def timed_closed_loop(scenarios: list[Scenario], engine: str, samples: list[float]) -> BatchRun:
+    """The scenarios' closed loop run on the engine, its seconds appended to samples; every arm must stay stable."""
+    run = BatchRun(scenarios, engine=engine)
+    start = time.perf_counter()
+    results = run.run()
+    samples.append(time.perf_counter() - start)
+    assert run.engine_used == engine
+    if not all(r.stable for r in results):  # a batch whose arms stop early would time nothing
+        raise SystemExit(f"{type(scenarios[0].controller).__name__} on {scenarios[0].arm.name}, {len(scenarios)} arms, "
+                         f"{engine}: not every scenario is stable")
+    return run
+
+
 def per_batch(sizes: list[int], repeats: int, fast_repeats: int, quick: bool, arm: Arm,
               controller: str) -> list[dict[str, object]]:
     """Per batch size: µs per arm-step of each engine and each baseline (best of its samples), and their ratios."""
@@ -171,16 +186,11 @@ def per_batch(sizes: list[int], repeats: int, fast_repeats: int, quick: bool, ar
         if HAVE_NUMBA:  # compile (or load from the cache) before timing: compile time is bench_speed.py's
             BatchRun(batch_scenarios(n, 10, arm, controller), engine="compiled").run()
         for _ in range(repeats):
-            for engine in ENGINES:
-                for _ in range(1 if engine == "numpy" else fast_repeats):
-                    run = BatchRun(batch_scenarios(n, n_steps, arm, controller), engine=engine)
-                    start = time.perf_counter()
-                    results = run.run()
-                    times[engine].append(time.perf_counter() - start)
-                    assert run.engine_used == engine
-                    if not all(r.stable for r in results):  # a batch whose arms stop early would time nothing
-                        raise SystemExit(f"{controller} on {arm.name} at {n} arms: not every scenario is stable")
-            for _ in range(fast_repeats):
+            run = timed_closed_loop(batch_scenarios(n, n_steps, arm, controller), "numpy", times["numpy"])
+            for _ in range(fast_repeats):  # each sample of the compiled engine next to one of each baseline
+                if HAVE_NUMBA:
+                    run = timed_closed_loop(batch_scenarios(n, n_steps, arm, controller), "compiled",
+                                            times["compiled"])
                 times["bare"].append(bare_step_time(run))
                 times["bare_timed"].append(bare_step_time(run, timed=True))
                 if HAVE_NUMBA:
