@@ -49,6 +49,24 @@ def test_user_controller_example_runs_in_bench_run_and_sweep(run_cli, tmp_path: 
     assert [r["parameters"]["gains"]["kp"] for r in rows] == [300.0, 900.0]
 
 
+
+def test_user_controller_example_is_recorded_as_a_built_in_one_is(tmp_path: Path) -> None:
+    """The README's `run` of the example with its recording (the default) in a new process, as a user runs it:
+    the recording process loads the user's controller before it unpickles the scenarios that name it (until
+    2026-12-25 it could not, and ended with exit code 0: the README's own example failed)."""
+    reference = f"{ROOT / 'benchmarks' / 'examples' / 'critical_pd.py'}:CriticalPD"
+    done = subprocess.run([sys.executable, "-m", "afc_mujoco", "run", "--duration", "0.3", "--controller", reference,
+                           "--disturbance", "torque", "-p", "critical_pd.kp=900", "--out", str(tmp_path / "run")],
+                          capture_output=True, text=True, cwd=tmp_path, timeout=300)
+    assert done.returncode == 0, done.stderr
+    from afc_mujoco.recording import RECORDING_FILE, read_recording
+
+    contents = read_recording(tmp_path / "run" / RECORDING_FILE)
+    import json
+
+    case = json.loads((tmp_path / "run" / "results.json").read_text())["cases"][0]
+    assert contents.info["/critical_pd/torque"]["mean_error_m"] == case["mean_error_m"] > 0
+
 def test_bring_your_own_arm_example_is_a_complete_file_that_runs(run_cli, tmp_path: Path) -> None:
     arm = tmp_path / "my_arm.xml"
     arm.write_text(_block_after("### Bring your own arm", "xml"))

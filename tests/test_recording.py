@@ -595,6 +595,31 @@ def test_a_recording_process_that_dies_is_a_one_line_error(tmp_path) -> None:
     assert list(tmp_path.iterdir()) == []
 
 
+
+def test_a_users_part_the_recording_process_cannot_load_is_a_one_line_error(tmp_path) -> None:
+    """The recording process loads the user's parts before the scenarios that name them; one it cannot load
+    (its file gone since this process loaded it) is the recording's error, said in one line, not an exit."""
+    import dataclasses
+    import shutil
+
+    from afc_mujoco.controllers import CONTROLLERS
+
+    file = tmp_path / "critical_pd.py"
+    shutil.copy(Path(__file__).resolve().parent.parent / "benchmarks" / "examples" / "critical_pd.py", file)
+    controller = CONTROLLERS.load(f"{file}:CriticalPD")
+    scenarios = [dataclasses.replace(SCENARIOS[0], controller=controller.parameters())]
+    file.unlink()
+    out = tmp_path / "out"
+    out.mkdir()
+    with stream.StreamedRecording(out / RECORDING_FILE, scenarios, command="test") as streamed:
+        results = simulate(scenarios, on_block=streamed.add)
+        with pytest.raises(OutputError) as error:
+            streamed.finish(results)
+    message = str(error.value)
+    assert message.startswith(f"cannot write recording '{out / RECORDING_FILE}': it cannot read the scenarios: ")
+    assert "critical_pd.py' does not exist" in message and "\n" not in message
+    assert list(out.iterdir()) == []
+
 def test_a_recording_process_whose_parent_is_gone_removes_its_file_and_exits(tmp_path) -> None:
     scenarios = SCENARIOS[:1]
     streamed = stream.StreamedRecording(tmp_path / RECORDING_FILE, scenarios, command="test",

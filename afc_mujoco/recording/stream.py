@@ -32,6 +32,7 @@ from afc_mujoco.results import OutputError, case_record, create_temporary, versi
 from afc_mujoco.sim.scenario import Scenario
 from afc_mujoco.sim.simulation import ScenarioResult
 from afc_mujoco.sim.traces import TraceBlock
+from afc_mujoco.user_parts import load_parts, loaded_parts
 
 # --- writing while the simulation runs -------------------------------------------------------------
 
@@ -85,6 +86,7 @@ class StreamedRecording:
         try:
             self._sender = threading.Thread(target=self._send, name="afc-mujoco recording", daemon=True)
             self._sender.start()
+            self._put(("parts", loaded_parts()))  # the user's parts, which the scenarios' parameters name
             self._put(("start", {"temporary": str(self.temporary), "scenarios": list(scenarios),
                                  "reference": scenarios[0].reference(),  # theirs too (`check_one_file`)
                                  "command": command, "versions": versions(), "keep": keep_process}))
@@ -184,12 +186,15 @@ def _serve(source: Any = None, reply: Any = None) -> None:
 
     while (message := inbox.get()) is not None:
         kind, header = message
-        if kind != "start":
+        if kind == "unreadable":
+            outcome: tuple[str, Any] | None = ("error", header)
+        elif kind != "start":
             continue
-        try:
-            outcome = _write_stream(header, inbox)
-        except Exception as error:  # the bindings raise RuntimeError, ValueError, OSError
-            outcome = ("error", (str(error).splitlines() or [type(error).__name__])[0])
+        else:
+            try:
+                outcome = _write_stream(header, inbox)
+            except Exception as error:  # the bindings raise RuntimeError, ValueError, OSError
+                outcome = ("error", _one_line(error))
         if outcome is None:
             Path(header["temporary"]).unlink(missing_ok=True)
             break
@@ -221,12 +226,25 @@ def _off_the_parents_core() -> None:
 
 
 def _receive(source: Any, inbox: queue.SimpleQueue) -> None:
-    """Unpickle messages from source into inbox as they arrive; None at the end."""
+    """Unpickle messages from source into inbox as they arrive; None at the end. The user's parts ("parts")
+    are loaded here, before the messages that name them are unpickled; a message that cannot be (a part
+    that does not load here) is put as ("unreadable", one line), and ends the input."""
     try:
         while True:
-            inbox.put(pickle.load(source))
-    except Exception:  # EOFError at the end; a truncated message if the parent died mid-way
-        inbox.put(None)
+            kind, payload = pickle.load(source)
+            if kind == "parts":
+                load_parts(payload)
+            else:
+                inbox.put((kind, payload))
+    except EOFError:  # the end, or the parent died mid-way through a message
+        pass
+    except Exception as error:  # the parent's recording waits for the reply: say why
+        inbox.put(("unreadable", f"it cannot read the scenarios: {_one_line(error)}"))
+    inbox.put(None)
+
+
+def _one_line(error: BaseException) -> str:
+    return (str(error).splitlines() or [type(error).__name__])[0]
 
 
 def _write_stream(header: dict[str, Any], inbox: queue.SimpleQueue) -> tuple[str, Any] | None:
@@ -275,6 +293,8 @@ def _write_stream(header: dict[str, Any], inbox: queue.SimpleQueue) -> tuple[str
                 if not watch.call(rec.flush):
                     return "error", INCOMPLETE
                 _write_back(written.fileno())
+            elif kind == "unreadable":
+                return "error", payload
             elif kind == "end":
                 if pending:
                     log.rows(TraceRows.of_blocks(pending, scenarios))

@@ -30,13 +30,12 @@ from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from typing import Any, Protocol
 
-from afc_mujoco.controllers import CONTROLLERS
-from afc_mujoco.disturbances import DISTURBANCES
 from afc_mujoco.errors import AfcMujocoError
 from afc_mujoco.mujoco_warnings import silence_mujoco_warnings
 from afc_mujoco.process_exit import exit_at_once
 from afc_mujoco.sim.scenario import Scenario
 from afc_mujoco.sim.simulation import ScenarioResult, simulate
+from afc_mujoco.user_parts import LoadedParts, load_parts, loaded_parts
 
 DEFAULT_BATCH_SIZE = 256  # arms per MuJoCo model: per-step Python costs are spread over many arms
 MIN_SPLIT_ARMS = 4  # a batch is split to feed idle workers only while its parts keep this many arms
@@ -148,12 +147,7 @@ _progress_queue: Any = None
 _load_error: str | None = None
 
 
-def loaded_parts() -> tuple[tuple[str, ...], tuple[str, ...]]:
-    """References of the user's controllers and disturbances loaded in this process (a worker loads them too)."""
-    return CONTROLLERS.loaded_references(), DISTURBANCES.loaded_references()
-
-
-def _worker_start(progress_queue: Any, parts: tuple[tuple[str, ...], tuple[str, ...]] = ((), ())) -> None:
+def _worker_start(progress_queue: Any, parts: LoadedParts = ((), ())) -> None:
     """Pool worker set-up: Ctrl-C is the parent's to handle; progress goes back through a queue; the
     user's parts are loaded first, so that batches naming them can be unpickled; MuJoCo's warnings
     about diverging arms are silenced, as in the command's own process; the worker will exit without the
@@ -166,11 +160,7 @@ def _worker_start(progress_queue: Any, parts: tuple[tuple[str, ...], tuple[str, 
     silence_mujoco_warnings()
     _progress_queue = progress_queue
     try:
-        controllers, disturbances = parts
-        for reference in controllers:
-            CONTROLLERS.load(reference)
-        for reference in disturbances:
-            DISTURBANCES.load(reference)
+        load_parts(parts)
     except AfcMujocoError as error:  # reported by the first batch: a failing initializer would hang the pool
         _load_error = str(error)
 
