@@ -27,15 +27,18 @@ from typing import Any, Generic, TypeVar
 from afc_mujoco.errors import PartError
 
 T = TypeVar("T")
+USER_FILE_MODULE = "afc_mujoco_user_"  # the prefix of a file's module, loaded by reference (`_import_file`)
 
 
 class Registry(Generic[T]):
     """Name -> part class, for one kind of part ("controller" or "disturbance")."""
 
-    def __init__(self, kind: str, entry_point_group: str, base: Callable[[], type]) -> None:
+    def __init__(self, kind: str, entry_point_group: str, base: Callable[[], type],
+                 required: tuple[str, ...] = ()) -> None:
         self.kind = kind
         self.entry_point_group = entry_point_group
         self._base = base  # the class every part must subclass (a callable: the base module imports this one)
+        self.required = required  # class attributes a part must define (the base declares them, unset)
         self._parts: dict[str, type[T]] = {}
         self._references: dict[str, None] = {}  # loaded references, in order (file paths resolved)
         self._entry_points_loaded = False
@@ -47,6 +50,11 @@ class Registry(Generic[T]):
             raise PartError(f"{cls!r} is not a {self.kind} (subclass {self._base().__name__})")
         if not name or not name.replace("_", "").isalnum() or not name[0].isalpha():
             raise PartError(f"{self.kind} {cls.__name__} needs a name of letters, digits and '_', got {name!r}")
+        missing = [attribute for attribute in self.required if not hasattr(cls, attribute)]
+        if missing:
+            raise PartError(f"{self.kind} {cls.__name__} ({_where(cls)}) does not set "
+                            + ", ".join(f"'{attribute}'" for attribute in missing)
+                            + f" (see {self._base().__name__}'s docstring)")
         known = self._parts.get(name)
         if known is not None and known is not cls:
             if f"{known.__module__}.{known.__qualname__}" != f"{cls.__module__}.{cls.__qualname__}":
@@ -87,6 +95,12 @@ class Registry(Generic[T]):
         self._references[f"{where}:{attribute}"] = None
         return registered
 
+    def outside_parts(self) -> dict[str, type[T]]:
+        """The parts registered from outside this package (a reference, an entry point, a user's script), by the
+        name of the module that defines them."""
+        return {cls.__module__: cls for cls in self._parts.values()
+                if not (cls.__module__ == "afc_mujoco" or cls.__module__.startswith("afc_mujoco."))}
+
     def loaded_references(self) -> tuple[str, ...]:
         """References loaded so far (`module:Class`, or `/resolved/file.py:Class`), in order: what another
         process (e.g. a sweep's worker) loads to know the same parts and unpickle their parameters."""
@@ -105,6 +119,10 @@ class Registry(Generic[T]):
 
 
 def _where(cls: type) -> str:
+    """module.Class, or file.py:Class for a class of a file loaded by reference (its module is named after the path)."""
+    file = getattr(sys.modules.get(cls.__module__), "__file__", None)
+    if cls.__module__.startswith(USER_FILE_MODULE) and file:
+        return f"{file}:{cls.__qualname__}"
     return f"{cls.__module__}.{cls.__qualname__}"
 
 
@@ -120,7 +138,7 @@ def _import_file(path_text: str, kind: str) -> Any:
     path = Path(path_text).expanduser().resolve()
     if not path.is_file():
         raise PartError(f"{kind} file '{path_text}' does not exist")
-    name = "afc_mujoco_user_" + "".join(ch if ch.isalnum() else "_" for ch in str(path.with_suffix("")))
+    name = USER_FILE_MODULE + "".join(ch if ch.isalnum() else "_" for ch in str(path.with_suffix("")))
     if name in sys.modules:
         return sys.modules[name]
     spec = importlib.util.spec_from_file_location(name, path)

@@ -271,6 +271,76 @@ def test_a_sweep_file_that_is_no_file_is_refused_without_reading_it(run_cli, tmp
     assert code == 2 and err == f"{ERROR}sweep file '{path}': cannot read it: not a file\n"
 
 
+BROKEN_CONTROLLERS = """
+from dataclasses import dataclass
+
+import numpy as np
+
+from afc_mujoco.controllers.base import Controller
+from afc_mujoco.parameters import Parameters, param
+
+
+class NoParameters(Controller):
+    name, label, color = "no_parameters", "No parameters", (0, 0, 0)
+
+    def currents(self, m, ref):
+        return np.zeros((1, 2))
+
+
+@dataclass(frozen=True, kw_only=True)
+class WrongShapeGains(Parameters):
+    part = "wrong_shape"
+    kp: float = param(1.0, unit="N m/rad", help="a gain")
+
+
+class WrongShape(Controller):
+    name, label, color, parameters = "wrong_shape", "Wrong shape", (0, 0, 0), WrongShapeGains
+
+    def currents(self, m, ref):
+        return np.zeros(7)
+
+
+@dataclass(frozen=True, kw_only=True)
+class RaisesGains(Parameters):
+    part = "raises"
+    kp: float = param(1.0, unit="N m/rad", help="a gain")
+
+
+class Raises(Controller):
+    name, label, color, parameters = "raises", "Raises", (0, 0, 0), RaisesGains
+
+    def currents(self, m, ref):
+        return _gain() @ np.ones(3)
+
+
+def _gain():
+    return np.ones(2)
+"""
+
+
+@pytest.mark.parametrize(("cls", "message"), [
+    ("NoParameters", "controller NoParameters ({file}:NoParameters) does not set 'parameters'"),
+    ("WrongShape", "the controller 'wrong_shape' gave currents of shape (7,) where (1, 2) (arms, joints) [A] were "
+                   "expected"),
+    ("Raises", "the controller 'raises' failed at {file}:{line}: ValueError: matmul: "),
+])
+@pytest.mark.parametrize("command", ["run", "sweep"])
+def test_a_broken_user_controller_is_one_line_naming_it(run_cli, tmp_path, cls, message, command):
+    """A user's controller that lacks an attribute, returns the wrong shape or raises: one line that says which
+    and where (the line of its own code for an exception raised there), in `run` and in a sweep's workers."""
+    file = tmp_path / "broken.py"
+    file.write_text(BROKEN_CONTROLLERS)
+    if command == "run":
+        args = ["run", "--controller", f"{file}:{cls}", "--duration", "0.05", "--no-record"]
+    else:
+        args = ["sweep", "-p", f"controller={file}:{cls}", "-p", "duration_s=0.05,0.06", "--workers", "2",
+                "--no-figures"]
+    code, _, err = run_cli(*args, "--out", str(tmp_path / "out"))
+    errors = [text for text in err.splitlines() if text.startswith(ERROR)]  # a sweep says first what it runs
+    assert code == 2 and len(errors) == 1 and err.endswith(errors[0] + "\n") and "Traceback" not in err, err
+    line = BROKEN_CONTROLLERS.splitlines().index("        return _gain() @ np.ones(3)") + 1
+    assert message.format(file=file, line=line) in err, err
+
 @pytest.mark.parametrize("address", ["foo", "tcp://[::1", "tcp://127.0.0.1:notaport", "nonsense://x:1"])
 def test_bad_dask_addresses_are_one_line(run_cli, tmp_path, address):
     pytest.importorskip("distributed")

@@ -35,6 +35,7 @@ from afc_mujoco.sim.scenario import INTEGRATORS, Scenario, SimulationSettings
 from afc_mujoco.sim.simulation import simulate
 from afc_mujoco.sweep.cli import sweep as sweep_command
 from afc_mujoco.sweep.parameters import SweepError
+from afc_mujoco.user_parts import part_failure
 
 app = typer.Typer(
     help="Active Force Control and its baselines on the Mailah-Hewit-Meeran two-link arm (or any MJCF arm), "
@@ -300,6 +301,12 @@ def main() -> None:
         else:
             _error(message)
         sys.exit(getattr(error, "exit_code", 2))
+    except Exception as error:  # a user's own part failing is an error of its input; this package's keep their traceback
+        failure = part_failure(error)
+        if failure is None:
+            raise
+        _error(failure)
+        sys.exit(2)
     if code == 130:  # typer's answer to Ctrl-C: whatever ran has cleaned up after itself
         print("afc-mujoco: aborted", file=sys.stderr)
     sys.exit(code if isinstance(code, int) else 0)

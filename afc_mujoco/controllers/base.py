@@ -167,4 +167,5 @@ def model_param() -> str:
                       "or nominal (the MJCF's arm: a payload change is then a disturbance it is not told about)")
 
 
-CONTROLLERS: Registry[Controller] = Registry("controller", "afc_mujoco.controllers", lambda: Controller)
+CONTROLLERS: Registry[Controller] = Registry("controller", "afc_mujoco.controllers", lambda: Controller,
+                                              required=("label", "color", "parameters"))

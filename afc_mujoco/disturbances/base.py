@@ -94,7 +94,8 @@ class Applier:
         """Stop acting on the arms (n,) bool: they diverged and are held at rest."""
 
 
-DISTURBANCES: Registry[Disturbance] = Registry("disturbance", "afc_mujoco.disturbances", lambda: Disturbance)
+DISTURBANCES: Registry[Disturbance] = Registry("disturbance", "afc_mujoco.disturbances", lambda: Disturbance,
+                                                required=("label", "controller_sees"))
 
 
 class DisturbanceSet:

@@ -34,6 +34,7 @@ from afc_mujoco.controllers import Controller, ControllerContext, Measurement, R
 from afc_mujoco.controllers.base import LawController
 from afc_mujoco.controllers.dynamics import DynamicsModel
 from afc_mujoco.disturbances import DisturbanceSet
+from afc_mujoco.errors import PartError
 from afc_mujoco.kernel.law import HAVE_NUMBA, EngineError
 from afc_mujoco.kernel.law import engine as choose_engine
 from afc_mujoco.kernel.loop import (
@@ -354,7 +355,13 @@ class _Kernel:
                     chain.measure(k // substeps, q, qd, torque_measured)
                 sample = ReferenceSample(ref.q[k], ref.qd[k], ref.qdd[k])
                 for arms, controller, measurement in measured:
-                    command[arms] = controller.currents(measurement, sample)
+                    current = controller.currents(measurement, sample)
+                    try:
+                        command[arms] = current
+                    except (TypeError, ValueError):  # a user's controller
+                        raise PartError(f"the controller '{controller.name}' gave currents of shape "
+                                        f"{np.shape(current)} where {command[arms].shape} (arms, joints) [A] were "
+                                        "expected") from None
                 if limited:  # the drive saturates, and tells each controller what it applies
                     np.clip(command, low_limits, limits, out=command)
                     for arms, controller in commanded:

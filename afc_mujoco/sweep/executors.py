@@ -35,7 +35,7 @@ from afc_mujoco.mujoco_warnings import silence_mujoco_warnings
 from afc_mujoco.process_exit import exit_at_once
 from afc_mujoco.sim.scenario import Scenario
 from afc_mujoco.sim.simulation import ScenarioResult, simulate
-from afc_mujoco.user_parts import LoadedParts, load_parts, loaded_parts
+from afc_mujoco.user_parts import LoadedParts, load_parts, loaded_parts, part_failure
 
 DEFAULT_BATCH_SIZE = 256  # arms per MuJoCo model: per-step Python costs are spread over many arms
 MIN_SPLIT_ARMS = 4  # a batch is split to feed idle workers only while its parts keep this many arms
@@ -120,10 +120,22 @@ def run_batch(batch: Batch, progress: ProgressCallback | None = None) -> list[Sc
     return simulate(list(batch.scenarios), progress=progress)
 
 
+def _run_elsewhere(batch: Batch, progress: ProgressCallback | None = None) -> list[ScenarioResult]:
+    """run_batch in a worker process; a user's part that fails is an AfcMujocoError saying where (its traceback's
+    frames stay in the worker: the caller would get them as text)."""
+    try:
+        return run_batch(batch, progress)
+    except Exception as error:
+        failure = part_failure(error)
+        if failure is None:
+            raise
+        raise AfcMujocoError(failure) from None
+
+
 def _quiet_batch(batch: Batch) -> list[ScenarioResult]:
     """run_batch on a Dask worker, with MuJoCo's warnings about diverging arms silenced there too."""
     silence_mujoco_warnings()
-    return run_batch(batch)
+    return _run_elsewhere(batch)
 
 
 def largest_first(batches: Sequence[Batch]) -> list[Batch]:
@@ -168,7 +180,7 @@ def _worker_start(progress_queue: Any, parts: LoadedParts = ((), ())) -> None:
 def _worker_run(batch: Batch) -> list[ScenarioResult]:
     if _load_error is not None:
         raise AfcMujocoError(f"a sweep worker cannot load a part: {_load_error}")
-    return run_batch(batch, progress=_progress_queue.put if _progress_queue is not None else None)
+    return _run_elsewhere(batch, progress=_progress_queue.put if _progress_queue is not None else None)
 
 
 class LocalExecutor:
