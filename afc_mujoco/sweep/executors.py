@@ -16,14 +16,16 @@ so every executor gives the same numbers.
 from __future__ import annotations
 
 import atexit
+import contextlib
 import gc
 import math
 import multiprocessing
 import os
 import queue as queue_module
 import signal
+import threading
 import uuid
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent import futures
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -307,9 +309,10 @@ class DaskExecutor:
         cluster = None
         try:
             if self.address is None:
-                cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1, processes=True,
-                                       host="127.0.0.1", dashboard_address=None,
-                                       silence_logs=logging.ERROR)
+                with _workers_ignore_ctrl_c():
+                    cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1, processes=True,
+                                           host="127.0.0.1", dashboard_address=None,
+                                           silence_logs=logging.ERROR)
                 client = Client(cluster)
             else:
                 client = Client(self.address, timeout=30)
@@ -336,3 +339,17 @@ class DaskExecutor:
             if cluster is not None:
                 cluster.close()
 
+
+@contextlib.contextmanager
+def _workers_ignore_ctrl_c() -> Iterator[None]:
+    """SIGINT ignored while the local cluster starts its worker processes, which inherit that (Python keeps an
+    ignored SIGINT ignored): Ctrl-C, sent to the whole process group, is this process's to handle (it closes
+    the cluster), not theirs to print tracebacks of. Only from the main thread (the one signals go to)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
