@@ -376,7 +376,7 @@ def test_a_controller_given_by_file_is_swept_with_its_own_parameters_on_worker_p
 def test_local_workers_hand_back_every_result_and_every_progress_step():
     """Pool workers exit without the interpreter's teardown (`process_exit.exit_at_once`): only after
     multiprocessing has flushed their queues, so no result and no progress step is lost, and the numbers are
-    those of the batches run in this process."""
+    those of the batches run in this process; the progress is never behind the batches handed back."""
     scenarios = scenarios_of(build_spec(params=["afc.c=0.5,0.8,1.5", "disturbance=none,torque,harmonic",
                                                  "duration_s=1.5"]).points())
     batches = plan_batches(scenarios, batch_size=2, workers=2)
@@ -387,14 +387,32 @@ def test_local_workers_hand_back_every_result_and_every_progress_step():
     def outcomes(results):
         return [(r.stable, r.diverged_at_s, r.metrics) for r in results]
 
+    behind: list[int] = []  # per result: arm-steps of the finished batches not yet in the progress
+
     def keep(batch, results):
         finished[batch.batch_id] = outcomes(results)
+        behind.append(sum(b.arm_steps for b in batches if b.batch_id in finished) - sum(steps))
 
     _within(WORKER_TIMEOUT_S, lambda: LocalExecutor(2).run(batches, keep, steps.append))
     assert finished == {b.batch_id: outcomes(run_batch(b)) for b in batches}
     assert sum(steps) == sum(b.arm_steps for b in batches) and len(steps) >= len(batches)
+    assert max(behind) <= 0  # a batch's steps are all in the progress when its results are handed back
 
 
+
+
+def test_a_batch_whose_results_come_before_its_last_progress_steps_counts_them_once():
+    """Results and progress come back through different queues: the steps still missing when a batch's
+    results arrive are counted then, and the late ones dropped (the bar read '1/3 batches, 0 %' before)."""
+    from afc_mujoco.sweep.executors import _BatchSteps
+
+    batch = plan_batches(scenarios_of(build_spec(params=["afc.c=0.5,0.8", SHORT]).points()))[0]
+    passed: list[int] = []
+    steps = _BatchSteps(passed.append)
+    steps.reported((batch.batch_id, 100))
+    steps.finished(batch)
+    steps.reported((batch.batch_id, batch.arm_steps - 100))  # late: already counted
+    assert passed == [100, batch.arm_steps - 100]
 
 UNGUARDED_SCRIPT = """
 from pathlib import Path

@@ -182,7 +182,8 @@ def _worker_start(progress_queue: Any, parts: LoadedParts = ((), ())) -> None:
 def _worker_run(batch: Batch) -> list[ScenarioResult]:
     if _load_error is not None:
         raise AfcMujocoError(f"a sweep worker cannot load a part: {_load_error}")
-    return _run_elsewhere(batch, progress=_progress_queue.put if _progress_queue is not None else None)
+    queue = _progress_queue
+    return _run_elsewhere(batch, progress=None if queue is None else lambda steps: queue.put((batch.batch_id, steps)))
 
 
 class LocalExecutor:
@@ -209,14 +210,18 @@ class LocalExecutor:
         # start a new worker for ever
         pool = ProcessPoolExecutor(min(self.workers, len(ordered)), mp_context=context,
                                    initializer=_worker_start, initargs=(progress_queue, loaded_parts()))
+        steps = _BatchSteps(progress)
         try:
             pending = {pool.submit(_worker_run, batch): batch for batch in ordered}
             while pending:
                 done, _ = futures.wait(pending, timeout=0.1, return_when=futures.FIRST_COMPLETED)
-                _drain(progress_queue, progress, timeout_s=0.0)
+                _drain(progress_queue, steps.reported, timeout_s=0.0)
                 for future in sorted(done, key=lambda f: (f.exception() is not None, pending[f].batch_id)):
-                    on_result(pending.pop(future), future.result())
-            _drain(progress_queue, progress, timeout_s=0.05)
+                    batch = pending.pop(future)
+                    results = future.result()
+                    steps.finished(batch)
+                    on_result(batch, results)
+            _drain(progress_queue, steps.reported, timeout_s=0.0)  # late ones, so that no worker waits to send them
         except BrokenProcessPool:
             _stop_workers(pool)
             raise SweepWorkerDied(
@@ -241,14 +246,38 @@ def _stop_workers(pool: ProcessPoolExecutor) -> None:
         process.terminate()
 
 
-def _drain(progress_queue: Any, progress: ProgressCallback | None, *, timeout_s: float) -> None:
-    """Pass on the progress steps queued by the workers, waiting up to timeout_s for the first [s]."""
+class _BatchSteps:
+    """Progress per batch, as the workers report it, passed on: a batch's steps not yet reported when its
+    results arrive (they come through another queue, and may be ahead) are passed on then, and those that
+    arrive after are dropped, so that the arm-steps done agree with the batches done."""
+
+    def __init__(self, progress: ProgressCallback | None) -> None:
+        self.progress = progress
+        self.passed_on: dict[int, int] = {}
+        self.done: set[int] = set()
+
+    def reported(self, message: tuple[int, int]) -> None:
+        batch_id, steps = message
+        if batch_id not in self.done:
+            self._pass_on(batch_id, steps)
+
+    def finished(self, batch: Batch) -> None:
+        self.done.add(batch.batch_id)
+        self._pass_on(batch.batch_id, batch.arm_steps - self.passed_on.get(batch.batch_id, 0))
+
+    def _pass_on(self, batch_id: int, steps: int) -> None:
+        self.passed_on[batch_id] = self.passed_on.get(batch_id, 0) + steps
+        if self.progress is not None and steps > 0:
+            self.progress(steps)
+
+
+def _drain(progress_queue: Any, reported: Callable[[tuple[int, int]], None], *, timeout_s: float) -> None:
+    """Hand the workers' queued progress messages to reported, waiting up to timeout_s for the first [s]."""
     try:
-        steps = progress_queue.get(timeout=timeout_s) if timeout_s > 0 else progress_queue.get_nowait()
+        message = progress_queue.get(timeout=timeout_s) if timeout_s > 0 else progress_queue.get_nowait()
         while True:
-            if progress is not None:
-                progress(steps)
-            steps = progress_queue.get_nowait()
+            reported(message)
+            message = progress_queue.get_nowait()
     except queue_module.Empty:
         pass
 
