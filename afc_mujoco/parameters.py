@@ -88,7 +88,7 @@ class ParameterInfo:
             raise PartError(f"{where} must be a whole number, got {value!r}")
         if not math.isfinite(value):
             raise PartError(f"{where} must be finite, got {value}")
-        unit = f" {self.unit}" if self.unit else ""
+        unit = f" {self.unit}" if self.unit and self.unit != "-" else ""  # "-": a pure number
         if self.low is not None and (value <= self.low if self.low_open else value < self.low):
             bound = "above" if self.low_open else "at least"
             if self.low == 0 and self.low_open:

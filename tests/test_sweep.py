@@ -559,6 +559,17 @@ def test_interrupt_keeps_finished_batches_and_resume_finishes_only_the_rest(tmp_
         run_sweep(build_spec(params=["afc.c=0.3", SHORT]), out, executor=again, resume=True)
 
 
+
+def test_resume_of_a_folder_that_is_not_there_or_with_overwrite_is_refused_and_creates_nothing(tmp_path):
+    spec = build_spec(params=["afc.c=0.5", SHORT])
+    missing = tmp_path / "no" / "such" / "folder"
+    with pytest.raises(SweepError, match="there is no such folder"):
+        run_sweep(None, missing, executor=LocalExecutor(1), resume=True)
+    assert not (tmp_path / "no").exists()
+    with pytest.raises(SweepError, match="give one of them"):
+        run_sweep(spec, tmp_path / "out", executor=LocalExecutor(1), resume=True, overwrite=True)
+    assert not (tmp_path / "out").exists()
+
 def test_ctrl_c_on_the_command_line_then_resume(tmp_path):
     """A real SIGINT to the process group (as a terminal sends it) with two worker processes."""
     out = tmp_path / "sweep"

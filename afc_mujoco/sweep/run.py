@@ -301,6 +301,11 @@ def run_sweep(
     SweepInterrupted on Ctrl-C after writing what finished; other failures propagate after the
     same.
     """
+    if resume and overwrite:
+        raise SweepError("resume (--resume) finishes the sweep in the folder and overwrite (--overwrite) replaces "
+                         "it: give one of them")
+    if resume and not Path(out).is_dir():
+        raise SweepError(f"no sweep to resume in '{out}': there is no such folder")
     progress = progress or NoProgress()
     wanted = figures if figures is not None and (figures.heatmaps or figures.lines) else None
     planned = None if resume else _new_plan(spec, executor=executor, batch_size=batch_size, figures=wanted)
