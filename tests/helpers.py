@@ -1,11 +1,14 @@
 """Test helpers: a controller built outside the simulation loop, on a batch model of its own; a batch's
-results against solo runs; a small disk."""
+results against solo runs; a small disk; Ctrl-C to a sweep on the command line."""
 
 from __future__ import annotations
 
 import dataclasses
 import os
+import signal
 import subprocess
+import sys
+import time
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
@@ -63,3 +66,18 @@ def assert_solo_results(batch: Sequence[ScenarioResult], scenarios: Sequence[Sce
                 assert a is None
             else:
                 np.testing.assert_array_equal(a, b, err_msg=f"{position} {field.name}")
+
+
+def interrupted_sweep(args: Sequence[str], out: Path, *, batches: int) -> tuple[int, str]:
+    """`afc-mujoco ARGS --out out` (a sweep) in a new process group, sent SIGINT (as a terminal sends it to the
+    whole group) once `batches` batch files are on disk: its exit code and stderr."""
+    process = subprocess.Popen([sys.executable, "-m", "afc_mujoco", *args, "--out", str(out)],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.monotonic() + 120
+    while not (out / "batches").is_dir() or len(list((out / "batches").glob("batch-*.json"))) < batches:
+        assert process.poll() is None, process.communicate()
+        assert time.monotonic() < deadline, "no batch finished within 120 s"
+        time.sleep(0.02)
+    os.killpg(process.pid, signal.SIGINT)
+    _, err = process.communicate(timeout=60)
+    return process.returncode, err

@@ -15,6 +15,7 @@ import time
 
 import numpy as np
 import pytest
+from helpers import interrupted_sweep
 
 from afc_mujoco.arms.model import ArmVariant, build_batch
 from afc_mujoco.controllers import CONTROLLERS, AFCGains
@@ -573,17 +574,9 @@ def test_resume_of_a_folder_that_is_not_there_or_with_overwrite_is_refused_and_c
 def test_ctrl_c_on_the_command_line_then_resume(tmp_path):
     """A real SIGINT to the process group (as a terminal sends it) with two worker processes."""
     out = tmp_path / "sweep"
-    args = [sys.executable, "-m", "afc_mujoco", "sweep", "-p", "afc.c=0.4:0.8:5", "-p", "disturbance=none,torque",
-            "-p", "duration_s=2", "--batch-size", "1", "--workers", "2", "--no-figures", "--out", str(out)]
-    process = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
-    deadline = time.monotonic() + 120
-    while not (out / "batches").is_dir() or len(list((out / "batches").glob("batch-*.json"))) < 2:
-        assert process.poll() is None, process.communicate()
-        assert time.monotonic() < deadline
-        time.sleep(0.02)
-    os.killpg(process.pid, signal.SIGINT)
-    _, err = process.communicate(timeout=60)
-    assert process.returncode == 130, err
+    code, err = interrupted_sweep(["sweep", "-p", "afc.c=0.4:0.8:5", "-p", "disturbance=none,torque", "-p", "duration_s=2",
+                                   "--batch-size", "1", "--workers", "2", "--no-figures"], out, batches=2)
+    assert code == 130, err
     assert "interrupted:" in err and "--resume" in err
     done = json.loads((out / "results.json").read_text())
     assert done["complete"] is False and 2 <= done["scenarios_done"] < 10

@@ -7,6 +7,7 @@ import json
 import sys
 
 import pytest
+from helpers import interrupted_sweep
 
 pytest.importorskip("distributed", reason="the extra 'cluster' (dask[distributed]) is not installed")
 
@@ -85,22 +86,8 @@ def test_an_existing_scheduler_by_address(tmp_path):
 def test_ctrl_c_on_a_dask_sweep_is_one_line_with_no_worker_tracebacks(tmp_path):
     """SIGINT to the process group, as a terminal sends it: the local cluster's worker processes ignore it (they
     are started with it ignored), so stderr holds the progress and the one 'interrupted' line, no traceback."""
-    import os
-    import signal
-    import subprocess
-    import time
-
-    out = tmp_path / "sweep"
-    args = [sys.executable, "-m", "afc_mujoco", "--engine", "numpy", "sweep", "-p", "afc.c=0.3:0.9:16",
-            "-p", "duration_s=20", "--batch-size", "2", "--executor", "dask", "--workers", "2", "--no-figures",
-            "--out", str(out)]
-    process = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
-    deadline = time.monotonic() + 120
-    while not (out / "batches").is_dir() or not list((out / "batches").glob("batch-*.json")):
-        assert process.poll() is None, process.communicate()
-        assert time.monotonic() < deadline
-        time.sleep(0.02)
-    os.killpg(process.pid, signal.SIGINT)
-    _, err = process.communicate(timeout=60)
-    assert process.returncode == 130, err
+    code, err = interrupted_sweep(["--engine", "numpy", "sweep", "-p", "afc.c=0.3:0.9:16", "-p", "duration_s=20",
+                                   "--batch-size", "2", "--executor", "dask", "--workers", "2", "--no-figures"],
+                                  tmp_path / "sweep", batches=1)
+    assert code == 130, err
     assert "Traceback" not in err and err.splitlines()[-1].startswith("afc-mujoco: interrupted: "), err
