@@ -69,11 +69,12 @@ def test_run_after_bench_and_report_leaves_none_of_the_benchs_figures(run_cli, t
         "overview.png", "path_torque.png", "stability_map.png", "table.md", "track_error_torque.png"]
 
 
-@pytest.mark.parametrize("command", [BENCH, RUN, SWEEP, [*SWEEP, "--resume"]])
+@pytest.mark.parametrize("command", [[*BENCH, "--overwrite"], [*RUN, "--overwrite"], [*SWEEP, "--overwrite"],
+                                     [*SWEEP, "--resume"]])  # (--resume with --overwrite is refused first)
 def test_a_folder_in_use_is_refused_even_with_overwrite(run_cli, tmp_path, command):
     out = tmp_path / "out"
     with OutputFolder.open(out):  # as another command holds it while it runs
-        code, _, err = run_cli(*command, "--overwrite", "--out", str(out))
+        code, _, err = run_cli(*command, "--out", str(out))
     err = _one_line_error(code, err)
     assert err == (f"afc-mujoco: error: '{out}' is in use by another afc-mujoco command: wait for it to finish, "
                    "or choose another --out\n")
