@@ -17,6 +17,11 @@ class AfcMujocoError(Exception):
         super().__init__(str(message).replace("\r", "\\r").replace("\n", "\\n"), *args)
 
 
+def one_line(error: BaseException) -> str:
+    """The first line of an exception's message, or its type's name where it has none (a reply, a report)."""
+    return (str(error).splitlines() or [type(error).__name__])[0]
+
+
 class PartError(AfcMujocoError, ValueError):
     """An unknown controller or disturbance, or a part that cannot be loaded or built."""
 

@@ -95,11 +95,10 @@ class Registry(Generic[T]):
         self._references[f"{where}:{attribute}"] = None
         return registered
 
-    def outside_parts(self) -> dict[str, type[T]]:
-        """The parts registered from outside this package (a reference, an entry point, a user's script), by the
-        name of the module that defines them."""
-        return {cls.__module__: cls for cls in self._parts.values()
-                if not (cls.__module__ == "afc_mujoco" or cls.__module__.startswith("afc_mujoco."))}
+    def outside_parts(self) -> list[type[T]]:
+        """The parts registered from outside this package (a reference, an entry point, a user's script)."""
+        return [cls for cls in self._parts.values()
+                if not (cls.__module__ == "afc_mujoco" or cls.__module__.startswith("afc_mujoco."))]
 
     def loaded_references(self) -> tuple[str, ...]:
         """References loaded so far (`module:Class`, or `/resolved/file.py:Class`), in order: what another

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from afc_mujoco.controllers import CONTROLLERS
 from afc_mujoco.disturbances import DISTURBANCES
+from afc_mujoco.errors import one_line
 
 LoadedParts = tuple[tuple[str, ...], tuple[str, ...]]  # controllers', disturbances' references
 
@@ -26,21 +27,27 @@ def load_parts(parts: LoadedParts) -> None:
 
 
 def part_failure(error: BaseException) -> str | None:
-    """One line for an exception raised in the code of a part defined outside this package: which part, the
-    innermost line of its code on the traceback [file:line], the exception; None if no frame of the
-    traceback is in such a part's module (a failure of this package's own, which keeps its traceback)."""
-    modules = {module: (registry.kind, cls) for registry in (CONTROLLERS, DISTURBANCES)
-               for module, cls in registry.outside_parts().items()}
+    """One line for an exception raised in the code of a part defined outside this package: which part (the
+    one whose method raised it, else every part of that module), the innermost line of that code on the
+    traceback [file:line], the exception; None if no frame of the traceback is in such a part's module (a
+    failure of this package's own, which keeps its traceback)."""
+    modules: dict[str, list[tuple[str, type]]] = {}
+    for registry in (CONTROLLERS, DISTURBANCES):
+        for cls in registry.outside_parts():
+            modules.setdefault(cls.__module__, []).append((registry.kind, cls))
     where = None
     trace = error.__traceback__
     while trace is not None:
-        module = trace.tb_frame.f_globals.get("__name__")
-        if module in modules:
-            where = (modules[module], trace.tb_frame.f_code.co_filename, trace.tb_lineno)
+        frame = trace.tb_frame
+        parts = modules.get(frame.f_globals.get("__name__", ""))
+        if parts:
+            owner = frame.f_locals.get("self")
+            where = ([p for p in parts if isinstance(owner, p[1])] or parts, frame.f_code.co_filename, trace.tb_lineno)
         trace = trace.tb_next
     if where is None:
         return None
-    (kind, cls), file, line = where
-    message = (str(error).splitlines() or [""])[0]
-    return (f"the {kind} '{getattr(cls, 'name', cls.__name__)}' failed at {file}:{line}: {type(error).__name__}"
-            + (f": {message}" if message else ""))
+    parts, file, line = where
+    who = " or ".join(f"the {kind} '{getattr(cls, 'name', cls.__name__)}'" for kind, cls in parts)
+    message = one_line(error)
+    return f"{who} failed at {file}:{line}: {type(error).__name__}" + (
+        "" if message == type(error).__name__ else f": {message}")

@@ -341,6 +341,19 @@ def test_a_broken_user_controller_is_one_line_naming_it(run_cli, tmp_path, cls, 
     line = BROKEN_CONTROLLERS.splitlines().index("        return _gain() @ np.ones(3)") + 1
     assert message.format(file=file, line=line) in err, err
 
+
+def test_a_failing_part_is_named_among_the_parts_its_file_defines(tmp_path):
+    """Two controllers of one file registered: the one whose method raised is the one named."""
+    from afc_mujoco.user_parts import part_failure
+
+    file = tmp_path / "broken.py"
+    file.write_text(BROKEN_CONTROLLERS)
+    raises = CONTROLLERS.load(f"{file}:Raises")
+    CONTROLLERS.load(f"{file}:WrongShape")  # registered last
+    with pytest.raises(ValueError) as error:
+        object.__new__(raises).currents(None, None)
+    assert part_failure(error.value).startswith(f"the controller 'raises' failed at {file}:")
+
 @pytest.mark.parametrize("address", ["foo", "tcp://[::1", "tcp://127.0.0.1:notaport", "nonsense://x:1"])
 def test_bad_dask_addresses_are_one_line(run_cli, tmp_path, address):
     pytest.importorskip("distributed")

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from afc_mujoco.errors import AfcMujocoError
+from afc_mujoco.errors import AfcMujocoError, one_line
 from afc_mujoco.recording.entities import RECORDING_FILE, REFERENCE, TIMELINE
 from afc_mujoco.results import OutputError
 
@@ -51,7 +51,7 @@ def read_recording(path: Path) -> RecordingContents:
             reader = RrdReader(path)
             store = reader.stream().collect()
         except Exception as error:  # the bindings raise RuntimeError, ValueError, OSError
-            raise OutputError(f"cannot read recording '{path}': {str(error).splitlines()[0]}") from None
+            raise OutputError(f"cannot read recording '{path}': {one_line(error)}") from None
     if any("no footer" in str(w.message) for w in caught):  # every file written here ends with one
         raise OutputError(f"recording '{path}' is incomplete (no footer): its run was interrupted?")
     parts: dict[str, list[tuple[np.ndarray, np.ndarray]]] = defaultdict(list)

@@ -14,6 +14,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from afc_mujoco.errors import one_line
 from afc_mujoco.recording.entities import APPLICATION_ID
 from afc_mujoco.recording.plane import hand_reference
 from afc_mujoco.recording.process import RecordingProcess
@@ -194,7 +195,7 @@ def _serve(source: Any = None, reply: Any = None) -> None:
             try:
                 outcome = _write_stream(header, inbox)
             except Exception as error:  # the bindings raise RuntimeError, ValueError, OSError
-                outcome = ("error", _one_line(error))
+                outcome = ("error", one_line(error))
         if outcome is None:
             Path(header["temporary"]).unlink(missing_ok=True)
             break
@@ -239,12 +240,8 @@ def _receive(source: Any, inbox: queue.SimpleQueue) -> None:
     except EOFError:  # the end, or the parent died mid-way through a message
         pass
     except Exception as error:  # the parent's recording waits for the reply: say why
-        inbox.put(("unreadable", f"it cannot read the scenarios: {_one_line(error)}"))
+        inbox.put(("unreadable", f"it cannot read the scenarios: {one_line(error)}"))
     inbox.put(None)
-
-
-def _one_line(error: BaseException) -> str:
-    return (str(error).splitlines() or [type(error).__name__])[0]
 
 
 def _write_stream(header: dict[str, Any], inbox: queue.SimpleQueue) -> tuple[str, Any] | None:

@@ -165,7 +165,7 @@ def _worker_start(progress_queue: Any, parts: LoadedParts = ((), ())) -> None:
     """Pool worker set-up: Ctrl-C is the parent's to handle; progress goes back through a queue; the
     user's parts are loaded first, so that batches naming them can be unpickled; MuJoCo's warnings
     about diverging arms are silenced, as in the command's own process; the worker will exit without the
-    interpreter's teardown (`exit_at_once`), which the sweep would wait for in `pool.join` (0.4 s)."""
+    interpreter's teardown (`exit_at_once`), which the sweep would wait for when the pool shuts down (0.4 s)."""
     global _progress_queue, _load_error
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     # Registered now, it runs after the exit handlers registered later (numba's) and skips those registered
@@ -215,13 +215,13 @@ class LocalExecutor:
             pending = {pool.submit(_worker_run, batch): batch for batch in ordered}
             while pending:
                 done, _ = futures.wait(pending, timeout=0.1, return_when=futures.FIRST_COMPLETED)
-                _drain(progress_queue, steps.reported, timeout_s=0.0)
+                _drain(progress_queue, steps.reported)
                 for future in sorted(done, key=lambda f: (f.exception() is not None, pending[f].batch_id)):
                     batch = pending.pop(future)
                     results = future.result()
                     steps.finished(batch)
                     on_result(batch, results)
-            _drain(progress_queue, steps.reported, timeout_s=0.0)  # late ones, so that no worker waits to send them
+            _drain(progress_queue, steps.reported)  # late ones, so that no worker waits to send them
         except BrokenProcessPool:
             _stop_workers(pool)
             raise SweepWorkerDied(
@@ -271,13 +271,11 @@ class _BatchSteps:
             self.progress(steps)
 
 
-def _drain(progress_queue: Any, reported: Callable[[tuple[int, int]], None], *, timeout_s: float) -> None:
-    """Hand the workers' queued progress messages to reported, waiting up to timeout_s for the first [s]."""
+def _drain(progress_queue: Any, reported: Callable[[tuple[int, int]], None]) -> None:
+    """Hand the progress messages the workers have queued so far to reported (no waiting)."""
     try:
-        message = progress_queue.get(timeout=timeout_s) if timeout_s > 0 else progress_queue.get_nowait()
         while True:
-            reported(message)
-            message = progress_queue.get_nowait()
+            reported(progress_queue.get_nowait())
     except queue_module.Empty:
         pass
 
