@@ -68,10 +68,28 @@ def write_atomic(path: Path, write: Any, *, binary: bool = False) -> None:
         raise
 
 
-def write_json(path: Path, payload: dict[str, Any]) -> None:
-    """Write payload as indented JSON; NaN or Infinity anywhere is an error, not output."""
-    text = json.dumps(payload, indent=2, allow_nan=False) + "\n"
+def write_json(path: Path, payload: dict[str, Any], *, item_per_line: bool = False) -> None:
+    """Write payload as indented JSON; NaN or Infinity anywhere is an error, not output.
+
+    item_per_line: each item of the payload's lists on one line (a sweep's thousands of scenarios: one
+    line per scenario, and written by json's C encoder, which does not indent: 4x faster).
+    """
+    text = json_text(payload, item_per_line=item_per_line)
     write_atomic(path, lambda file: file.write(text))
+
+
+def json_text(payload: dict[str, Any], *, item_per_line: bool = False) -> str:
+    """payload as `write_json` writes it."""
+    if not item_per_line:
+        return json.dumps(payload, indent=2, allow_nan=False) + "\n"
+    fields = []
+    for key, value in payload.items():
+        if isinstance(value, list) and value:
+            text = "[\n    " + ",\n    ".join(json.dumps(item, allow_nan=False) for item in value) + "\n  ]"
+        else:
+            text = json.dumps(value, indent=2, allow_nan=False).replace("\n", "\n  ")
+        fields.append(f"  {json.dumps(key)}: {text}")
+    return "{\n" + ",\n".join(fields) + "\n}\n"
 
 
 def versions() -> dict[str, str]:

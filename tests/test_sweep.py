@@ -21,6 +21,7 @@ from afc_mujoco.arms.model import ArmVariant, build_batch
 from afc_mujoco.controllers import CONTROLLERS, AFCGains
 from afc_mujoco.controllers.dynamics import DynamicsModel
 from afc_mujoco.outputs import FolderTaken
+from afc_mujoco.results import json_text
 from afc_mujoco.sim.scenario import INTEGRATORS, Scenario, SimulationSettings
 from afc_mujoco.sim.simulation import simulate
 from afc_mujoco.sweep.executors import Batch, LocalExecutor, SweepWorkerDied, plan_batches, run_batch
@@ -490,8 +491,11 @@ def test_result_files_one_row_per_scenario_with_every_parameter(tmp_path):
         assert row["torque.torque_nm"] == ("10.0" if point["disturbance"] == "torque" else "")  # every joint
         assert row["pd.kp"] == "" and row["friction.coulomb_nm"] == ""  # parts not in the sweep: blank
         assert (row["mean_error_m"] == "") is (row["stable"] == "false")
-    data = json.loads((tmp_path / "results.json").read_text())
+    text = (tmp_path / "results.json").read_text()
+    data = json.loads(text)
     assert data["complete"] is True and data["scenarios_total"] == 12
+    assert [json.loads(line.strip().rstrip(",")) for line in text.splitlines()
+            if line.startswith('    {"index"')] == data["scenarios"]  # one line per scenario
     assert data["swept"] == ["disturbance", "payload_mass_kg", "afc.c"]
     record = data["scenarios"][0]
     assert record["sweep"] == spec.points()[0]
@@ -500,6 +504,15 @@ def test_result_files_one_row_per_scenario_with_every_parameter(tmp_path):
     assert not (tmp_path / "INCOMPLETE").exists()
     timings = json.loads((tmp_path / "timings.json").read_text())
     assert timings["arm_steps_run"] == 12 * 300 and timings["wall_time_s"] > 0
+
+
+def test_files_with_an_item_per_line_read_back_as_written_and_refuse_nan():
+    payload = {"format": "f", "none": [], "table": {"a": [1, 2.0, True]}, "rows": [{"a": 1.5, "b": [1, None]}, 2, "s"]}
+    text = json_text(payload, item_per_line=True)
+    assert json.loads(text) == payload and '    {"a": 1.5, "b": [1, null]},\n' in text
+    for bad in (float("nan"), float("inf")):
+        with pytest.raises(ValueError):
+            json_text({"rows": [{"a": bad}]}, item_per_line=True)
 
 
 def test_same_sweep_gives_byte_identical_files(tmp_path):

@@ -164,7 +164,12 @@ def _json_native(value: Any) -> Any:
 def varying(points: Sequence[Point]) -> list[str]:
     """Parameters that take more than one value among the points, in table order."""
     return [name for name in parameters()
-            if len({json.dumps(p.get(name)) for p in points if p.get(name) is not None}) > 1]
+            if len({_distinct(p.get(name)) for p in points if p.get(name) is not None}) > 1]
+
+
+def _distinct(value: Any) -> Any:
+    """A hashable key equal only for equal JSON values (1, 1.0 and true are three)."""
+    return (type(value), tuple(value) if isinstance(value, list) else value)
 
 
 def build_scenario(point: Point) -> Scenario:

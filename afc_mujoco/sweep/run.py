@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import functools
 import io
 import json
 import time
@@ -69,8 +70,9 @@ class Plan:
     batches: list[tuple[int, ...]]
     figures: FigureSpec = field(default_factory=FigureSpec)
 
-    @property
+    @functools.cached_property
     def fingerprint(self) -> str:
+        """`spec.fingerprint` of the points, computed once (every batch file carries it)."""
         return fingerprint(self.points)
 
     def to_json(self) -> dict[str, Any]:
@@ -161,7 +163,7 @@ class RunFolder:
         """Write the new plan into a folder that holds no other run (`OutputFolder.claim`)."""
         self.batch_dir.mkdir(exist_ok=True)
         self.mark_incomplete()
-        write_json(self.plan_file, plan.to_json())
+        write_json(self.plan_file, plan.to_json(), item_per_line=True)
 
     def mark_incomplete(self) -> None:
         text = ("This sweep is not finished: results.csv and results.json hold only the finished scenarios.\n"
@@ -177,7 +179,7 @@ class RunFolder:
         write_json(self.batch_file(batch.batch_id), {
             "fingerprint": plan.fingerprint, "batch": batch.batch_id, "indices": list(batch.indices),
             "results": records,
-        })
+        }, item_per_line=True)
 
     def finished(self, plan: Plan) -> dict[int, list[dict[str, Any]]]:
         """Records of the batches already on disk that belong to this plan (others are ignored)."""
@@ -249,7 +251,7 @@ def write_results(out: Path, plan: Plan, scenarios: Sequence[Any], records: dict
         payload["missing_indices"] = missing
     payload["scenarios"] = rows
     write_atomic(out / "results.csv", lambda file: file.write(text.getvalue()))
-    write_json(out / "results.json", payload)
+    write_json(out / "results.json", payload, item_per_line=True)
 
 
 # --- progress -----------------------------------------------------------------------------------
@@ -346,7 +348,7 @@ def _resumed(output: OutputFolder, folder: RunFolder, spec: SweepSpec | None, *,
     _check_size(scenarios, plan.batches, workers)
     if figures is not None:
         plan = dataclasses.replace(plan, figures=figures)
-        write_json(folder.plan_file, plan.to_json())
+        write_json(folder.plan_file, plan.to_json(), item_per_line=True)
     return plan, scenarios
 
 
