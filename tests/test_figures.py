@@ -102,7 +102,7 @@ def test_report_without_a_recording_is_a_one_line_error(bench_dir, tmp_path, mon
     shutil.copy(bench_dir / "results.json", tmp_path / "results.json")
     code, err = _report(monkeypatch, capsys, str(tmp_path))
     assert code == 2 and err.count("\n") == 1
-    assert err == f"afc-mujoco: error: no recording.rrd in '{tmp_path}' (run `afc-mujoco bench` without --no-record)\n"
+    assert err == f"afc-mujoco: error: no recording.rrd in '{tmp_path}' (run `afc-mujoco bench` or `run` without --no-record)\n"
     assert not (tmp_path / "figures").exists()
 
 

@@ -158,6 +158,14 @@ def test_report_of_a_results_json_of_the_wrong_shape_is_one_line(run_cli, tmp_pa
     assert not (out / "figures").exists()
 
 
+def test_report_of_a_sweep_folder_says_it_is_a_sweeps(run_cli, tmp_path):
+    out = tmp_path / "sweep"
+    assert run_cli(*SWEEP, "--out", str(out), "--no-figures")[0] == 0
+    code, _, err = run_cli("report", str(out))
+    assert "holds a sweep's results: a sweep draws its own figures" in _one_line_error(code, err)
+    assert "bench" not in err
+
+
 def test_a_record_with_a_wrong_type_is_refused(run_cli, tmp_path):
     out = tmp_path / "out"
     assert run_cli(*RUN, "--out", str(out))[0] == 0

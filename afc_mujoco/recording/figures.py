@@ -123,15 +123,15 @@ def _remove(path: Path) -> None:
 def load_cases(results_dir: Path) -> list[Case]:
     """The cases of results.json with their series from recording.rrd, checked to belong together."""
     results_path, recording_path = results_dir / RESULTS_FILE, results_dir / RECORDING_FILE
-    for path in (results_path, recording_path):
-        if not path.is_file():
-            hint = " (run `afc-mujoco bench` without --no-record)" if path == recording_path else ""
-            raise ReportError(f"no {path.name} in '{results_dir}'{hint}")
+    if not results_path.is_file():
+        raise ReportError(f"no {RESULTS_FILE} in '{results_dir}'")
     try:
         data = json.loads(results_path.read_text(encoding="utf-8"))
     except (OSError, ValueError) as error:
         raise ReportError(f"cannot read '{results_path}': {error}") from None
-    records = case_records(data, results_path)
+    records = case_records(data, results_path)  # a sweep's results.json is refused here, before its missing recording
+    if not recording_path.is_file():
+        raise ReportError(f"no {RECORDING_FILE} in '{results_dir}' (run `afc-mujoco bench` or `run` without --no-record)")
     try:
         recording = read_recording(recording_path)
     except OutputError as error:
