@@ -76,6 +76,18 @@ def test_bad_input_is_one_line_exit_2_and_no_results(run_cli, tmp_path: Path, ar
     assert not (tmp_path / "o" / "results.json").exists()
 
 
+@pytest.mark.parametrize("args", [
+    ["bench", *SHORT, "--out", ""], ["run", *SHORT, "--out", " "], ["sweep", "-p", "duration_s=0.05", "--out", ""],
+    ["report", "results", "--to", ""],
+])
+def test_an_empty_output_folder_is_refused_not_taken_as_the_current_one(run_cli, tmp_path: Path, monkeypatch,
+                                                                        args: list[str]) -> None:
+    monkeypatch.chdir(tmp_path)
+    code, out, err = run_cli(*args)
+    assert code == 2 and err.endswith("an empty path: give a folder\n") and len(err.splitlines()) == 1
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_unwritable_output_folder_is_a_one_line_error(run_cli, tmp_path: Path) -> None:
     blocker = tmp_path / "file"
     blocker.write_text("not a folder")

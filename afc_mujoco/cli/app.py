@@ -18,6 +18,7 @@ from rich.table import Table
 from afc_mujoco import __version__
 from afc_mujoco.arms.arm import DEFAULT_ARM, default_arm
 from afc_mujoco.arms.path import CirclePath
+from afc_mujoco.cli.paths import folder
 from afc_mujoco.controllers.afc import AFCController, AFCGains
 from afc_mujoco.errors import AfcMujocoError, Interrupted
 from afc_mujoco.kernel.law import ENGINE_VARIABLE
@@ -77,7 +78,7 @@ ParamOption = Annotated[list[str] | None, typer.Option(
     "--param", "-p", help="NAME=VALUE, repeatable: a parameter of a controller or disturbance, e.g. afc.c=0.9, "
     "pd.kd=5, torque.torque_nm=5;2 (names: afc-mujoco sweep --list-parameters).", show_default=False)]
 OutOption = Annotated[Path, typer.Option(
-    "--out", help="Folder for results.json, timings.json and recording.rrd.")]
+    "--out", parser=folder, metavar="<path>", help="Folder for results.json, timings.json and recording.rrd.")]
 RecordOption = Annotated[bool, typer.Option(
     "--record/--no-record", help="Write the rerun recording recording.rrd into --out.")]
 CheckOption = Annotated[bool, typer.Option(
@@ -229,7 +230,7 @@ def view(
 def report_command(
     results: Annotated[Path, typer.Argument(help="Folder of a run: results.json and recording.rrd.")] = Path("results"),
     to: Annotated[Path | None, typer.Option(
-        "--to", help="Folder for the PNG figures and table.md [default: RESULTS/figures].")] = None,
+        "--to", parser=folder, metavar="<path>", help="Folder for the PNG figures and table.md [default: RESULTS/figures].")] = None,
 ) -> None:
     """Draw the paper's figures (path and track error per disturbance, every controller of the run) and table.md."""
     report = write_report(results, results / "figures" if to is None else to)

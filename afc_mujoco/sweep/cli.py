@@ -13,6 +13,7 @@ from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
+from afc_mujoco.cli.paths import folder
 from afc_mujoco.limits import local_workers
 from afc_mujoco.sweep.executors import DEFAULT_BATCH_SIZE, DaskExecutor, LocalExecutor
 from afc_mujoco.sweep.parameters import SweepError, parameter_table
@@ -39,7 +40,7 @@ def sweep(
     arm: Annotated[str | None, typer.Option(
         "--arm", help="The arm(s), comma-separated: two_link, three_link, puma560 or MJCF files; the same as "
         "-p arm=ARMS.", show_default=False)] = None,
-    out: Annotated[Path, typer.Option("--out", help="Folder for plan.json, batches/, results.csv/.json, "
+    out: Annotated[Path, typer.Option("--out", parser=folder, metavar="<path>", help="Folder for plan.json, batches/, results.csv/.json, "
                                        "timings.json and figures/.")] = Path("results/sweep"),
     workers: Annotated[int, typer.Option("--workers", min=1, help="Worker processes (local) or "
                                           "workers of the local Dask cluster; at most one per core.")] = _WORKERS,
