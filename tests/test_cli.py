@@ -62,6 +62,21 @@ def test_check_passes_at_paper_settings_and_fails_when_afc_is_unstable(run_cli, 
     assert all(c["stable"] and c["mean_error_m"] > 0 for c in cases if c["controller"] == "pd")
 
 
+@pytest.mark.parametrize(("args", "judged"), [
+    (["--controllers", "afc"], 4), (["--controllers", "afc,tdc"], 4), (["--controllers", "pd,tdc"], 0),
+    (["--disturbances", "none,torque"], 3),
+])
+def test_claims_about_cases_not_run_are_not_judged_and_fail_the_check(run_cli, tmp_path: Path, args: list[str],
+                                                                     judged: int) -> None:
+    code, out, _ = run_cli("bench", *SHORT, *args, "--check", "--out", str(tmp_path / "o"))
+    assert code == 1
+    lines = [line for line in out.splitlines() if line.startswith(("PASS", "FAIL", "NOT JUDGED"))]
+    assert len(lines) == 7 and sum(not line.startswith("NOT JUDGED") for line in lines) == judged
+    assert all(line.endswith("a case it is about is not in this run") for line in lines if "NOT JUDGED" in line)
+    claims = json.loads((tmp_path / "o" / "results.json").read_text())["paper_claims"]
+    assert sum(c["holds"] is None for c in claims) == 7 - judged
+
+
 @pytest.mark.parametrize("args", [
     ["-p", "afc.c=-1"], ["-p", "afc.c=0"], ["-p", "afc.c=nan"], ["-p", "afc.kc=inf"], ["--timestep", "0"],
     ["--duration", "-2"], ["--integrator", "leapfrog"], ["-p", "afc.c=abc"], ["--nonsense"],

@@ -644,13 +644,14 @@ def test_sweep_command_lists_parameters(run_cli):
         assert name in out
 
 
-def test_figures_of_parameters_not_swept_are_reported_not_fatal(tmp_path):
-    pytest.importorskip("matplotlib")
+def test_figures_of_parameters_not_swept_are_refused_before_the_sweep_runs_unless_not_drawn(tmp_path):
     spec = build_spec(params=["afc.c=0.5,0.8", SHORT], heatmaps=["afc.c,timestep_s"])
-    outcome = run_sweep(spec, tmp_path, executor=LocalExecutor(1))
-    assert outcome.complete and outcome.figures == ()
-    assert outcome.figure_notes == ("no heatmap_afc.c_timestep_s.png: heat map: 'timestep_s' is not swept "
-                                    "(swept: afc.c)",)
+    with pytest.raises(SweepError, match="heat map: 'timestep_s' is not swept \\(swept: afc.c\\)"):
+        run_sweep(spec, tmp_path / "a", executor=LocalExecutor(1))
+    assert not (tmp_path / "a").exists()
+    assert run_sweep(spec, tmp_path / "b", executor=LocalExecutor(1), draw=False).complete
+    with pytest.raises(SweepError, match="'timestep_s' is not swept"):  # nor on a resume that draws
+        run_sweep(None, tmp_path / "b", executor=LocalExecutor(1), resume=True)
 
 
 def test_batch_objects_report_their_arm_steps():

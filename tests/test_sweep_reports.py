@@ -80,3 +80,27 @@ def test_the_sweep_command_says_what_its_figures_leave_out(run_cli, tmp_path):
     assert "wrote " + str(tmp_path / "figures" / "heatmap_timestep_s_afc.c.png") in out
     assert "wrote " + str(tmp_path / "figures" / "line_timestep_s.png") in out  # where PD is shown
     assert "heatmap_timestep_s_afc.c.png leaves out 2 scenarios of pd (afc.c does not apply to them)" in out
+
+
+def test_a_sweep_with_no_stable_scenario_still_draws_its_line_plot(run_cli, tmp_path):
+    pytest.importorskip("matplotlib")
+    code, out, err = run_cli("sweep", "-p", "afc.c=1.3,1.5", "-p", "duration_s=0.3", "--workers", "1",
+                             "--out", str(tmp_path))
+    assert code == 0 and "0 stable, 2 unstable" in out and "Traceback" not in err
+    assert (tmp_path / "figures" / "line_afc.c.png").is_file() and (tmp_path / "timings.json").is_file()
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["-p", "controller=afc,pd", "-p", "afc.c=0.5,0.8", "-p", "pd.kp=1,2", "--heatmap", "afc.c,pd.kp"],
+     "heat map: no scenario has both 'afc.c' and 'pd.kp'"),
+    (["-p", "afc.c=0.5,0.8", "--heatmap", "afc.c,pd.kp"], "heat map: 'pd.kp' is not swept (swept: afc.c)"),
+    (["-p", "afc.c=0.5,0.8", "--line", "payload_mass_kg"], "line plot: 'payload_mass_kg' is not swept"),
+])
+def test_a_figure_the_sweep_cannot_draw_is_refused_before_it_runs(run_cli, tmp_path, args, message):
+    out = tmp_path / "sweep"
+    code, _, err = run_cli("sweep", *args, "-p", "duration_s=0.05", "--workers", "1", "--out", str(out))
+    assert code == 2 and err.startswith(f"afc-mujoco: error: the figure asked for cannot be drawn: {message}")
+    assert len(err.splitlines()) == 1 and not out.exists()
+    code, _, err = run_cli("sweep", *args, "-p", "duration_s=0.05", "--workers", "1", "--out", str(out),
+                           "--no-figures")
+    assert code == 0 and (out / "results.json").is_file()  # without figures, nothing to refuse

@@ -82,7 +82,8 @@ OutOption = Annotated[Path, typer.Option(
 RecordOption = Annotated[bool, typer.Option(
     "--record/--no-record", help="Write the rerun recording recording.rrd into --out.")]
 CheckOption = Annotated[bool, typer.Option(
-    "--check", help="Exit 1 unless the paper's qualitative claims hold.")]
+    "--check", help="Exit 1 unless every one of the paper's qualitative claims holds (one about a case that did "
+    "not run is not judged, and fails the check).")]
 OverwriteOption = Annotated[bool, typer.Option(
     "--overwrite", help="Replace the run already in --out (its results, recording, figures or sweep).")]
 
@@ -139,8 +140,11 @@ def _print_report(report: RunReport, *, claims: bool) -> bool:
         return True
     verdicts = report.claims()
     for claim in verdicts:
-        console.print(f"{'PASS' if claim.holds else 'FAIL'}  {claim.text}")
-    return all(c.holds for c in verdicts)
+        if claim.holds is None:
+            console.print(f"NOT JUDGED  {claim.text}: a case it is about is not in this run", markup=False)
+        else:
+            console.print(f"{'PASS' if claim.holds else 'FAIL'}  {claim.text}", markup=False)
+    return all(c.holds is True for c in verdicts)
 
 
 @app.command()

@@ -34,26 +34,32 @@ PD_OVER_AFC_UNDER_TORQUE = 5.0  # PD "worst under the constant torque": at least
 
 @dataclass(frozen=True)
 class Claim:
-    """One qualitative claim of the paper and whether a run upholds it."""
+    """One qualitative claim of the paper and whether a run upholds it (None: not judged, a case it is about
+    did not run)."""
 
     text: str
-    holds: bool
+    holds: bool | None
 
 
 def check_claims(mean_error_m: dict[tuple[str, str], float | None]) -> list[Claim]:
-    """The paper's claims judged on measured mean errors (None = unstable, which fails any claim)."""
+    """The paper's claims judged on measured mean errors by (controller, case) (None = unstable, which fails
+    any claim); a claim about a case missing from mean_error_m is not judged."""
     claims = []
     for case in DISTURBANCE_CASES:
-        afc = mean_error_m.get(("afc", case))
-        claims.append(Claim(
-            f"AFC mean track error under 1 mm ({case})",
-            afc is not None and afc < AFC_MAX_MEAN_ERROR_M,
-        ))
+        text = f"AFC mean track error under 1 mm ({case})"
+        if ("afc", case) not in mean_error_m:
+            claims.append(Claim(text, None))
+            continue
+        afc = mean_error_m[("afc", case)]
+        claims.append(Claim(text, afc is not None and afc < AFC_MAX_MEAN_ERROR_M))
     for case in DISTURBANCE_CASES[1:]:
-        afc, pd = mean_error_m.get(("afc", case)), mean_error_m.get(("pd", case))
         factor = PD_OVER_AFC_UNDER_TORQUE if case == "torque" else 1.0
         text = (f"PD at least {factor:g}x worse than AFC ({case})" if factor > 1
                 else f"PD worse than AFC ({case})")
+        if ("afc", case) not in mean_error_m or ("pd", case) not in mean_error_m:
+            claims.append(Claim(text, None))
+            continue
+        afc, pd = mean_error_m[("afc", case)], mean_error_m[("pd", case)]
         claims.append(Claim(text, afc is not None and (pd is None or pd > factor * afc)))
     return claims
 

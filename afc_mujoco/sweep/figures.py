@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from afc_mujoco.results import prepare_output_dir, write_atomic
-from afc_mujoco.sweep.parameters import format_value, parameters
+from afc_mujoco.sweep.parameters import format_value, parameters, varying
 from afc_mujoco.sweep.spec import FigureSpec
 
 MAX_PANELS = 16
@@ -120,7 +120,8 @@ def draw_sweep_figures(results_json: Path, spec: FigureSpec, out_dir: Path) -> S
     """Draw the figures of spec (or the default ones) from results.json into out_dir.
 
     A figure that cannot be drawn (too many panels, a parameter not swept) is a note, not an
-    error; matplotlib missing is a FigureError.
+    error (`run_sweep` refuses such figures before it runs: `check_figures`); matplotlib missing is a
+    FigureError.
     """
     rows, swept = load_rows(results_json)
     if not spec.heatmaps and not spec.lines:
@@ -196,6 +197,54 @@ def _save(fig: Any, path: Path) -> Path:
     return path
 
 
+def _heatmap_panels(rows: Sequence[dict[str, Any]], swept: Sequence[str], x: str,
+                    y: str) -> tuple[list[dict[str, Any]], list[str], list[tuple[Any, ...]]]:
+    """The rows a heat map over (x, y) draws, the other swept parameters and their combinations (a panel
+    each); FigureError if there is no such heat map."""
+    if x == y:
+        raise FigureError(f"a heat map needs two different parameters, got '{x}' twice")
+    for name in (x, y):
+        if name not in swept:
+            raise FigureError(f"heat map: '{name}' is not swept (swept: {', '.join(swept) or 'nothing'})")
+    rows = _shows(rows, (x, y))
+    if not rows:
+        raise FigureError(f"heat map: no scenario has both '{x}' and '{y}' (they apply to different parts)")
+    others = [n for n in swept if n not in (x, y) and any(r[n] is not None for r in rows)]
+    facets = _facets(rows, others)
+    if len(facets) > MAX_PANELS:
+        raise FigureError(f"heat map {x} x {y} would need {len(facets)} panels (one per value of "
+                          f"{', '.join(others)}); fix some of them or draw another pair")
+    return rows, others, facets
+
+
+def _line_series(rows: Sequence[dict[str, Any]], swept: Sequence[str],
+                 x: str) -> tuple[list[dict[str, Any]], list[str], list[tuple[Any, ...]]]:
+    """The rows a line plot over x draws, the other swept parameters and their combinations (a line each);
+    FigureError if there is no such plot."""
+    if x not in swept:
+        raise FigureError(f"line plot: '{x}' is not swept (swept: {', '.join(swept) or 'nothing'})")
+    if not parameters()[x].numeric:
+        raise FigureError(f"line plot: '{x}' is not numeric; use it in a heat map instead")
+    rows = _shows(rows, (x,))
+    others = [n for n in swept if n != x and any(r[n] is not None for r in rows)]
+    series = _facets(rows, others)
+    if len(series) > MAX_LINES:
+        raise FigureError(f"line plot of {x} would need {len(series)} lines (one per value of "
+                          f"{', '.join(others)}); fix some of them")
+    return rows, others, series
+
+
+def check_figures(spec: FigureSpec, points: Sequence[dict[str, Any]]) -> None:
+    """FigureError for the first figure of spec that a sweep of these points could not draw, whatever its
+    results (checked before it runs)."""
+    swept = varying(points)
+    for axes in _axes(spec):
+        if len(axes) == 2:
+            _heatmap_panels(points, swept, axes[0], axes[1])
+        else:
+            _line_series(points, swept, axes[0])
+
+
 def heatmap(figure_class: Any, rows: Sequence[dict[str, Any]], swept: Sequence[str], x: str, y: str,
             path: Path, omitted: str | None = None) -> Path:
     """One heat map of mean track error over (x, y), a panel per combination of the other swept parameters.
@@ -207,17 +256,7 @@ def heatmap(figure_class: Any, rows: Sequence[dict[str, Any]], swept: Sequence[s
     from matplotlib.patches import Patch, Rectangle
     from matplotlib.ticker import FuncFormatter
 
-    if x == y:
-        raise FigureError(f"a heat map needs two different parameters, got '{x}' twice")
-    for name in (x, y):
-        if name not in swept:
-            raise FigureError(f"heat map: '{name}' is not swept (swept: {', '.join(swept) or 'nothing'})")
-    rows = _shows(rows, (x, y))
-    others = [n for n in swept if n not in (x, y) and any(r[n] is not None for r in rows)]
-    facets = _facets(rows, others)
-    if len(facets) > MAX_PANELS:
-        raise FigureError(f"heat map {x} x {y} would need {len(facets)} panels (one per value of "
-                          f"{', '.join(others)}); fix some of them or draw another pair")
+    rows, others, facets = _heatmap_panels(rows, swept, x, y)
     xs, ys = _axis_values(rows, x), _axis_values(rows, y)
     grids = []
     for facet in facets:
@@ -278,18 +317,9 @@ def line_plot(figure_class: Any, rows: Sequence[dict[str, Any]], swept: Sequence
 
     omitted: what it leaves out (`left_out`), said in its title.
     """
-    if x not in swept:
-        raise FigureError(f"line plot: '{x}' is not swept (swept: {', '.join(swept) or 'nothing'})")
-    if not parameters()[x].numeric:
-        raise FigureError(f"line plot: '{x}' is not numeric; use it in a heat map instead")
     from matplotlib.ticker import FuncFormatter, LogLocator
 
-    rows = _shows(rows, (x,))
-    others = [n for n in swept if n != x and any(r[n] is not None for r in rows)]
-    series = _facets(rows, others)
-    if len(series) > MAX_LINES:
-        raise FigureError(f"line plot of {x} would need {len(series)} lines (one per value of "
-                          f"{', '.join(others)}); fix some of them")
+    rows, others, series = _line_series(rows, swept, x)
     lines = []
     for facet in series:
         members = sorted((r for r in rows if tuple(r[n] for n in others) == facet), key=lambda r: r[x])
@@ -314,6 +344,10 @@ def line_plot(figure_class: Any, rows: Sequence[dict[str, Any]], swept: Sequence
         strip.set_ylabel("unstable", rotation=0, ha="right", va="center", fontsize=9)
         strip.grid(True, axis="x", lw=0.3, alpha=0.5)
     ax.set_yscale("log")
+    if not any(r["stable"] for _, members in lines for r in members):  # nothing to scale the axis to
+        ax.set_ylim(0.1, 10.0)
+        ax.text(0.5, 0.5, "no stable scenario: each is marked in the strip above", transform=ax.transAxes,
+                ha="center", va="center", color="0.3")
     ax.set_xlabel(x)
     ax.set_ylabel("mean track error [mm]")
     ax.yaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))

@@ -311,10 +311,12 @@ def run_sweep(
     progress = progress or NoProgress()
     wanted = figures if figures is not None and (figures.heatmaps or figures.lines) else None
     planned = None if resume else _new_plan(spec, executor=executor, batch_size=batch_size, figures=wanted)
+    if planned is not None and draw:
+        _check_figures(planned[0])
     with OutputFolder.open(out) as output:
         folder = RunFolder(output.path)
         if planned is None:
-            plan, scenarios = _resumed(output, folder, spec, workers=executor.workers, figures=wanted)
+            plan, scenarios = _resumed(output, folder, spec, workers=executor.workers, figures=wanted, draw=draw)
         else:
             plan, scenarios = planned
             hint = ("add --resume to finish it, or --overwrite to replace it" if output.holds_sweep()
@@ -336,9 +338,19 @@ def _new_plan(spec: SweepSpec | None, *, executor: Executor, batch_size: int,
     return Plan(points=points, batches=batches, figures=figures or spec.figures), scenarios
 
 
+def _check_figures(plan: Plan) -> None:
+    """Refuse figures asked for that the plan's scenarios cannot make, before any of them runs."""
+    from afc_mujoco.sweep.figures import FigureError, check_figures
+
+    try:
+        check_figures(plan.figures, plan.points)
+    except FigureError as error:
+        raise SweepError(f"the figure asked for cannot be drawn: {error}") from None
+
+
 def _resumed(output: OutputFolder, folder: RunFolder, spec: SweepSpec | None, *, workers: int,
-             figures: FigureSpec | None) -> tuple[Plan, list[Any]]:
-    """The plan and scenarios of the sweep in the (locked) folder, with new figures if given."""
+             figures: FigureSpec | None, draw: bool) -> tuple[Plan, list[Any]]:
+    """The plan and scenarios of the sweep in the (locked) folder, with new figures if given (checked if draw)."""
     output.check_in_the_way()
     plan = folder.load_plan()
     if spec is not None and fingerprint(spec.points()) != plan.fingerprint:
@@ -348,6 +360,9 @@ def _resumed(output: OutputFolder, folder: RunFolder, spec: SweepSpec | None, *,
     _check_size(scenarios, plan.batches, workers)
     if figures is not None:
         plan = dataclasses.replace(plan, figures=figures)
+    if draw:
+        _check_figures(plan)
+    if figures is not None:
         write_json(folder.plan_file, plan.to_json(), item_per_line=True)
     return plan, scenarios
 
