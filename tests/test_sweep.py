@@ -12,6 +12,7 @@ import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -672,3 +673,18 @@ def test_step_and_duration_errors_name_their_own_parameter(option, message):
     with pytest.raises(SweepError) as error:
         parse_param_option(option)
     assert str(error.value).startswith(message)
+
+
+def test_the_compiled_engine_insisted_on_refuses_a_controller_without_a_compiled_form_before_writing(
+        tmp_path, monkeypatch):
+    pytest.importorskip("numba")
+    monkeypatch.setenv("AFC_MUJOCO_ENGINE", "compiled")
+    plain = str(Path(__file__).parent.parent / "benchmarks" / "examples" / "critical_pd.py") + ":CriticalPD"
+    compiled = plain.replace("critical_pd.py:CriticalPD", "critical_pd_compiled.py:CriticalPDCompiled")
+    spec = build_spec(params=[f"controller={plain},{compiled},afc", "duration_s=0.05"])
+    with pytest.raises(SweepError, match="the compiled engine cannot run the controller 'critical_pd': no compiled "
+                                         "form .*; --engine auto runs it on the numpy path"):
+        run_sweep(spec, tmp_path / "out", executor=LocalExecutor(1), draw=False)
+    assert not (tmp_path / "out").exists()
+    assert CONTROLLERS.get(compiled).has_compiled_form() and CONTROLLERS.get("afc").has_compiled_form()
+    assert not CONTROLLERS.get(plain).has_compiled_form()

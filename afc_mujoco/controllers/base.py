@@ -124,6 +124,13 @@ class Controller(ABC):
         """The form the compiled loop runs (default None: a batch with this controller takes the numpy path)."""
         return None
 
+    @classmethod
+    def has_compiled_form(cls) -> bool:
+        """Whether the compiled loop can run this class: a `LawController` whose currents and commanded are its
+        form's laws (one that overrides them runs on the numpy path)."""
+        return (cls.compiled is not Controller.compiled and cls.currents is LawController.currents
+                and cls.commanded is LawController.commanded)
+
 
 @dataclass(frozen=True)
 class CompiledForm:

@@ -31,7 +31,6 @@ from afc_mujoco.arms.model import ArmVariant, BatchModel, build_batch
 from afc_mujoco.arms.path import JointReference
 from afc_mujoco.arms.reference import arm_kinematics, closed_form_for
 from afc_mujoco.controllers import Controller, ControllerContext, Measurement, ReferenceSample
-from afc_mujoco.controllers.base import LawController
 from afc_mujoco.controllers.dynamics import DynamicsModel
 from afc_mujoco.disturbances import DisturbanceSet
 from afc_mujoco.errors import PartError
@@ -509,9 +508,7 @@ def _loop_parts(run: BatchRun, disturbances: DisturbanceSet, tracking: TrackErro
     controller_arguments, commanded_arguments, signal_arrays = [], [], []
     for _, controller in run.controllers:
         form = controller.compiled()
-        overridden = type(controller).currents is not LawController.currents or \
-            type(controller).commanded is not LawController.commanded
-        if form is None or overridden:
+        if form is None or not type(controller).has_compiled_form():
             return f"controller '{controller.name}' has no compiled form (it runs on the numpy path)"
         currents.append(form.currents)
         commanded.append(form.commanded)

@@ -35,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from afc_mujoco.errors import AfcMujocoError, Interrupted
+from afc_mujoco.kernel.law import engine
 from afc_mujoco.limits import check_sweep, steps
 from afc_mujoco.outputs import OutputFolder
 from afc_mujoco.paper.bench import paper_record
@@ -335,7 +336,20 @@ def _new_plan(spec: SweepSpec | None, *, executor: Executor, batch_size: int,
     scenarios = scenarios_of(points)
     batches = [b.indices for b in plan_batches(scenarios, batch_size=batch_size, workers=executor.workers)]
     _check_size(scenarios, batches, executor.workers)
+    _check_engine(scenarios)
     return Plan(points=points, batches=batches, figures=figures or spec.figures), scenarios
+
+
+def _check_engine(scenarios: Sequence[Any]) -> None:
+    """Refuse, before any file is written, controllers the compiled engine cannot run when it is insisted on
+    (AFC_MUJOCO_ENGINE=compiled, `afc-mujoco --engine compiled`: every batch would fail)."""
+    if engine() != "compiled":
+        return
+    missing = list(dict.fromkeys(s.controller_name for s in scenarios if not s.controller_class.has_compiled_form()))
+    if missing:
+        names, many = ", ".join(f"'{name}'" for name in missing), len(missing) > 1
+        raise SweepError(f"the compiled engine cannot run the controller{'s' * many} {names}: no compiled form (a "
+                         f"LawController has one); --engine auto runs {'them' if many else 'it'} on the numpy path")
 
 
 def _check_figures(plan: Plan) -> None:
@@ -358,6 +372,7 @@ def _resumed(output: OutputFolder, folder: RunFolder, spec: SweepSpec | None, *,
                          "resume it as it was, or choose another --out")
     scenarios = scenarios_of(plan.points)
     _check_size(scenarios, plan.batches, workers)
+    _check_engine(scenarios)
     if figures is not None:
         plan = dataclasses.replace(plan, figures=figures)
     if draw:
