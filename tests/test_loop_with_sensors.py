@@ -47,3 +47,21 @@ def test_predicted_limit_separates_stable_from_unstable_runs(loop: LoopSensors, 
     low, high = simulate(field_scenarios("afc", "torque", [*params, f"afc.c={below},{above}", "duration_s=5"]))
     assert low.stable, (c_star, below)
     assert not high.stable, (c_star, above)
+
+
+def test_critical_c_on_the_command_line_models_the_sensors_delay_and_filters(run_cli) -> None:
+    code, out, err = run_cli("critical-c", "-p", "sensors.delay_periods=2")
+    assert code == 0, err
+    assert "with the sensors' delay of 2 periods is stable for c < 0.742" in out.replace("\n", " ")
+    code, out, _ = run_cli("critical-c", "-p", "sensors=lab")
+    text = out.replace("\n", " ")
+    assert code == 0 and "stable for c < 0.220" in text  # README, 'Does AFC survive real sensors?'
+    assert "left out of the linearised loop (not linear): sensors.angle=encoder" in text and "actuator.kt_error=-0.1" in text
+
+
+@pytest.mark.parametrize("given", ["afc.c=0.5", "c=0.5", "controller=pd", "pd.kd=5", "actuator.current_lag_s=0.001",
+                                   "sensors.torque_noise_nm=0.1", "torque.torque_nm=5", "duration_s=3"])
+def test_critical_c_refuses_a_parameter_its_loop_does_not_model(run_cli, given: str) -> None:
+    code, _, err = run_cli("critical-c", "-p", given)
+    assert code == 2 and len(err.splitlines()) == 1
+    assert f"'{given.split('=')[0]}' is not part of the linearised loop critical-c analyses" in err

@@ -30,12 +30,12 @@ from afc_mujoco.paper.bench import RunReport, field_scenarios, paper_record, run
 from afc_mujoco.paper.table import DISTURBANCE_CASES
 from afc_mujoco.recording import RECORDING_FILE, StreamedRecording, viewer_command
 from afc_mujoco.recording.figures import write_report
-from afc_mujoco.sensors.settings import PRESETS
-from afc_mujoco.sim.analysis import coupling_eigenvalues, critical_c, path_inertia
+from afc_mujoco.sensors.settings import PRESETS, ActuatorSettings, SensorSettings
+from afc_mujoco.sim.analysis import LoopSensors, coupling_eigenvalues, critical_c, path_inertia
 from afc_mujoco.sim.scenario import INTEGRATORS, Scenario, SimulationSettings
 from afc_mujoco.sim.simulation import simulate
 from afc_mujoco.sweep.cli import sweep as sweep_command
-from afc_mujoco.sweep.parameters import SweepError
+from afc_mujoco.sweep.parameters import ALIASES, SweepError, format_value
 from afc_mujoco.user_parts import part_failure
 
 app = typer.Typer(
@@ -247,27 +247,79 @@ def report_command(
 app.command("sweep")(sweep_command)
 
 
+# What the linearised loop (`sim.analysis`) models: the arm and its payload along its circle, AFC's gains, the
+# control period and the linear parts of the measurement chain (`LoopSensors`); c is what it finds.
+CRITICAL_C_PARAMETERS = (
+    "arm", "payload_mass_kg", "timestep_s", "control_substeps", "afc.kp", "afc.kd", "afc.kc", "sensors",
+    "sensors.delay_periods", "sensors.velocity", "sensors.acceleration", "sensors.acceleration_cutoff_hz",
+    "sensors.acceleration_order", "sensors.torque_cutoff_hz", "sensors.torque_order", "sensors.matched_filter",
+)
+
+
 @app.command("critical-c")
 def critical_c_command(
     arm: ArmOption = None,
-    param: ParamOption = None,
+    param: Annotated[list[str] | None, typer.Option(
+        "--param", "-p", help="NAME=VALUE, repeatable, one of what the linearised loop models: "
+        f"{', '.join(CRITICAL_C_PARAMETERS)}; e.g. afc.kc=0.8, sensors.delay_periods=2.", show_default=False)] = None,
     timestep: TimestepOption = _SIM.timestep_s,
     samples: Annotated[int, typer.Option("--samples", min=4, max=10_000,
                                          help="Poses along one revolution of the arm's circle.")] = 120,
 ) -> None:
-    """Print AFC's stable range of c on an arm from the linearised loop (ideal sensors, no disturbance):
-    the critical c over poses of the circle and the one-step-delay bound."""
+    """Print AFC's stable range of c on an arm from the linearised loop (no disturbance; the delay and filters of
+    the sensors if given): the critical c over poses of the circle and the one-step-delay bound."""
+    for text in param or []:
+        name = text.split("=", 1)[0].strip()
+        if "=" in text and ALIASES.get(name, name) not in CRITICAL_C_PARAMETERS:
+            raise SweepError(f"--param: '{name}' is not part of the linearised loop critical-c analyses (it models "
+                             f"{', '.join(CRITICAL_C_PARAMETERS)}; c is what it finds)")
     (scenario,) = field_scenarios("afc", "none", [*(param or []), f"timestep_s={timestep!r}",
                                                   *([] if arm is None else [f"arm={arm}"])])
     gains = scenario.controller
     assert isinstance(gains, AFCGains)
+    try:
+        sensors = LoopSensors.of(scenario.sensors)
+    except ValueError as error:
+        raise SweepError(f"critical-c: {error}; choose another sensors preset or sensors.velocity/acceleration") from None
     inertias = path_inertia(scenario.path if isinstance(scenario.path, CirclePath) else None, arm=scenario.arm,
                             payload_mass_kg=scenario.payload_mass_kg, samples=samples)
     bound = float((2.0 / coupling_eigenvalues(inertias)[:, -1]).min())
-    c_star = critical_c(inertias, gains, scenario.simulation.control_period_s, tolerance=1e-3)
+    c_star = critical_c(inertias, gains, scenario.simulation.control_period_s, tolerance=1e-3,
+                        sensors=None if sensors == LoopSensors() else sensors)
+    chain = "" if sensors == LoopSensors() else f" with the sensors' {_loop_sensors_text(sensors)}"
     console.print(f"{scenario.arm.name}: AFC (Kp = {gains.kp:g} s^-2, Kd = {gains.kd:g} s^-1, Kc = {gains.kc:g}, "
-                  f"h = {scenario.simulation.control_period_s:g} s) is stable for c < {c_star:.3f} by the linearised "
-                  f"loop over {samples} poses; one-step-delay bound {bound:.3f}", markup=False, highlight=False)
+                  f"h = {scenario.simulation.control_period_s:g} s){chain} is stable for c < {c_star:.3f} by the "
+                  f"linearised loop over {samples} poses; one-step-delay bound {bound:.3f}", markup=False,
+                  highlight=False)
+    left_out = _left_out_of_the_loop(scenario)
+    if left_out:
+        console.print(f"left out of the linearised loop (not linear): {left_out}", markup=False, highlight=False)
+
+
+def _loop_sensors_text(sensors: LoopSensors) -> str:
+    """'delay of 2 periods, differenced velocity, ...': the linear parts of a chain that critical-c models."""
+    parts = [f"delay of {sensors.delay_periods} period{'s' * (sensors.delay_periods != 1)}"] if sensors.delay_periods \
+        else []
+    if sensors.differenced_velocity:
+        parts.append("differenced velocity")
+    if sensors.acceleration_sections:
+        parts.append(f"acceleration low-pass ({sensors.acceleration_sections} x {sensors.acceleration_cutoff_hz:g} Hz)")
+    if sensors.torque_sections:
+        parts.append(f"torque low-pass ({sensors.torque_sections} x {sensors.torque_cutoff_hz:g} Hz)")
+    if sensors.matched_filter:
+        parts.append("matched filter")
+    return ", ".join(parts)
+
+
+def _left_out_of_the_loop(scenario: Scenario) -> str:
+    """The sensor and drive settings of a scenario (from a preset) that the linearised loop does not model."""
+    modelled = {name.split(".", 1)[1] for name in CRITICAL_C_PARAMETERS if name.startswith("sensors.")}
+    default_sensors, default_actuator = SensorSettings().values(), ActuatorSettings().values()
+    given = [f"sensors.{k}={format_value(v)}" for k, v in scenario.sensors.values().items()
+             if k not in modelled and k != "seed" and v != default_sensors[k]]
+    given += [f"actuator.{k}={format_value(v)}" for k, v in scenario.actuator.values().items()
+              if v != default_actuator[k]]
+    return ", ".join(given)
 
 
 def _error(message: object) -> None:
