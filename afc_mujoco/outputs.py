@@ -6,6 +6,7 @@
 | `recording.rrd` | bench, run (unless --no-record) |
 | `results.csv`, `plan.json`, `INCOMPLETE`, `batches/batch-*.json` | sweep |
 | `figures/*.png`, `figures/table.md` | sweep; report (its default --to) |
+| `table.md`, `overview.png`, `path_*.png`, `track_error_*.png` | report into a folder of its own (`--to`) |
 | `.*.partial` | a file being written, renamed into place when complete; one left behind by a killed run is removed by the next |
 
 `OutputFolder.open` creates the folder and locks it (an exclusive flock on the folder itself, so
@@ -35,6 +36,8 @@ except ImportError:  # Windows: no advisory locks; two commands on one folder ar
 
 RUN_FILES = ("results.json", "recording.rrd", "timings.json", "results.csv", "plan.json", "INCOMPLETE")
 RUN_FOLDERS = {"batches": ("batch-*.json",), "figures": ("*.png", "table.md")}
+# what `report RUN --to FOLDER` writes into a folder of its own: a run's files too, where its table.md is
+REPORT_AT_TOP = ("table.md", "overview.png", "path_*.png", "track_error_*.png")
 LEFTOVERS = (".*.partial", ".write-check-*")
 
 
@@ -91,6 +94,8 @@ class OutputFolder:
             folder = self.path / name
             if folder.is_dir() and any(any(folder.glob(p)) for p in patterns):
                 present.append(f"{name}/")
+        if (self.path / REPORT_AT_TOP[0]).is_file():
+            present.append("a report's table.md and figures")
         return present
 
     def holds_sweep(self) -> bool:
@@ -120,6 +125,10 @@ class OutputFolder:
         try:
             for name in RUN_FILES:
                 (self.path / name).unlink(missing_ok=True)
+            if (self.path / REPORT_AT_TOP[0]).is_file():
+                for pattern in REPORT_AT_TOP:
+                    for old in self.path.glob(pattern):
+                        old.unlink()
             for name, patterns in RUN_FOLDERS.items():
                 folder = self.path / name
                 if not folder.is_dir():

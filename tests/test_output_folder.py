@@ -166,6 +166,34 @@ def test_report_of_a_sweep_folder_says_it_is_a_sweeps(run_cli, tmp_path):
     assert "bench" not in err
 
 
+def test_report_into_the_folder_of_another_run_is_refused(run_cli, tmp_path):
+    first, second = tmp_path / "first", tmp_path / "second"
+    for out in (first, second):
+        assert run_cli(*RUN, "--out", str(out))[0] == 0
+    before = sorted(p.name for p in second.iterdir())
+    code, _, err = run_cli("report", str(first), "--to", str(second))
+    assert f"'{second}' holds another run (results.json): give --to a folder of its own" in _one_line_error(code, err)
+    assert sorted(p.name for p in second.iterdir()) == before
+    assert run_cli("report", str(first), "--to", str(first))[0] == 0  # its own folder is its own
+
+
+def test_a_folder_a_report_was_written_into_is_a_runs_and_overwrite_removes_the_report(run_cli, tmp_path):
+    first, second = tmp_path / "first", tmp_path / "second"
+    assert run_cli(*RUN, "--out", str(first))[0] == 0
+    assert run_cli("report", str(first), "--to", str(second))[0] == 0
+    code, _, err = run_cli(*RUN, "--out", str(second))
+    assert "already holds a run (a report's table.md and figures): add --overwrite" in _one_line_error(code, err)
+    assert run_cli(*RUN, "--out", str(second), "--overwrite")[0] == 0
+    assert not list(second.glob("*.png")) and not (second / "table.md").exists()  # none of first's figures left
+
+
+def test_report_of_a_results_file_asks_for_its_folder(run_cli, tmp_path):
+    out = tmp_path / "out"
+    assert run_cli(*RUN, "--out", str(out))[0] == 0
+    code, _, err = run_cli("report", str(out / "results.json"))
+    assert f"'{out / 'results.json'}' is a file: give the folder of a run ('{out}')" in _one_line_error(code, err)
+
+
 def test_a_record_with_a_wrong_type_is_refused(run_cli, tmp_path):
     out = tmp_path / "out"
     assert run_cli(*RUN, "--out", str(out))[0] == 0

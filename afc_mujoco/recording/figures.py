@@ -24,13 +24,14 @@ import numpy as np
 
 from afc_mujoco.controllers import CONTROLLERS
 from afc_mujoco.errors import AfcMujocoError
+from afc_mujoco.outputs import REPORT_AT_TOP
 from afc_mujoco.recording.entities import RECORDING_FILE, REFERENCE
 from afc_mujoco.recording.reader import RecordingContents, read_recording
 from afc_mujoco.results import OutputError, prepare_output_dir, record_rows, write_atomic
 
 RESULTS_FILE = "results.json"
 TABLE_FILE = "table.md"
-REPORT_FILES = ("path_*.png", "track_error_*.png", "overview.png", TABLE_FILE)
+REPORT_FILES = REPORT_AT_TOP  # the same names in its --to folder
 DPI = 110
 INSET_SIDE = 0.4  # the zoomed inset's side, of the axes' width and height
 MIN_ZOOM = 3.0  # the least magnification an inset is drawn with
@@ -78,6 +79,7 @@ def write_report(results_dir: Path, out_dir: Path) -> Report:
     table.md is written and figures_missing says so.
     """
     cases = load_cases(results_dir)
+    _refuse_another_runs_folder(Path(out_dir), results_dir)
     out_dir = prepare_output_dir(out_dir)
     for pattern in REPORT_FILES:
         for old in out_dir.glob(pattern):
@@ -120,8 +122,20 @@ def _remove(path: Path) -> None:
         raise OutputError(f"cannot replace the report in '{path.parent}': {error.strerror or error}: '{path}'") from None
 
 
+def _refuse_another_runs_folder(out_dir: Path, results_dir: Path) -> None:
+    """ReportError if out_dir is the folder of another run (its figures would sit beside that run's results)."""
+    if out_dir.resolve() == results_dir.resolve():
+        return
+    for name in (RESULTS_FILE, RECORDING_FILE, "plan.json"):
+        if (out_dir / name).exists():
+            raise ReportError(f"'{out_dir}' holds another run ({name}): give --to a folder of its own, or leave "
+                              f"it out ('{results_dir / 'figures'}')")
+
+
 def load_cases(results_dir: Path) -> list[Case]:
     """The cases of results.json with their series from recording.rrd, checked to belong together."""
+    if results_dir.is_file():
+        raise ReportError(f"'{results_dir}' is a file: give the folder of a run ('{results_dir.parent}')")
     results_path, recording_path = results_dir / RESULTS_FILE, results_dir / RECORDING_FILE
     if not results_path.is_file():
         raise ReportError(f"no {RESULTS_FILE} in '{results_dir}'")
