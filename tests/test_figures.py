@@ -176,3 +176,18 @@ def test_the_zoom_magnifies_and_lies_inside_the_axes(cases, zoomed: bool) -> Non
         (a0, a1), (b0, b1) = ax.child_axes[0].get_xlim(), ax.child_axes[0].get_ylim()
         assert x0 < a0 < a1 < x1 and y0 < b0 < b1 < y1
         assert figures.INSET_SIDE * (x1 - x0) >= figures.MIN_ZOOM * (a1 - a0)
+
+
+def test_the_track_error_axis_spans_the_run_when_a_case_diverged_early(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    result = CliRunner().invoke(app, ["bench", "--duration", "0.3", "-p", "afc.c=1.3", "--disturbances", "none",
+                                      "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    cases = figures.load_cases(out)
+    afc = next(c for c in cases if c.controller == "afc")
+    assert afc.record["stable"] is False and afc.time_s[-1] < 0.1  # its series ends where it diverged
+    from matplotlib.figure import Figure
+
+    ax = Figure().add_subplot()
+    figures.draw_error(ax, sorted(cases, key=lambda c: c.controller))  # the diverged case first
+    assert ax.get_xlim() == (0.0, 0.3)

@@ -74,3 +74,8 @@ def test_bring_your_own_arm_example_is_a_complete_file_that_runs(run_cli, tmp_pa
                              "--out", str(tmp_path / "out"))
     assert code == 0, err
     assert "stable" in out
+    code, out, _ = run_cli("critical-c", "--arm", str(arm))
+    assert code == 0 and "stable for c < 0.706" in out  # as the README says, next to the file
+    code, out, _ = run_cli("run", "--arm", str(arm), "-p", "afc.c=0.6", "--duration", "1", "--no-record",
+                           "--out", str(tmp_path / "afc"))
+    assert code == 0 and "UNSTABLE" not in out

@@ -311,10 +311,15 @@ def draw_error(ax: Any, cases: list[Case], *, compact: bool = False) -> None:
     ax.set_xlabel("time [s]")
     ax.set_ylabel("track error [mm]")
     ax.set_title(f"track error: {disturbance_title(cases[0].record)}", fontsize=10 if compact else 11)
-    ax.set_xlim(float(cases[0].time_s[0]), float(cases[0].time_s[-1]))
+    ax.set_xlim(0.0, max(_duration_s(case) for case in cases))  # the whole run, not one diverged case's part
     ax.set_ylim(bottom=0.0)
     ax.legend(loc="upper right", fontsize=7 if compact else 8, framealpha=0.9)
     ax.grid(alpha=0.3)
+
+
+def _duration_s(case: Case) -> float:
+    """The simulated time of a case [s] (its series end earlier where it diverged)."""
+    return float(case.record["parameters"]["simulation"]["duration_s"])
 
 
 def markdown_table(records: list[dict[str, Any]]) -> str:
