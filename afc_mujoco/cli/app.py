@@ -16,7 +16,7 @@ from rich.console import Console
 from rich.table import Table
 
 from afc_mujoco import __version__
-from afc_mujoco.arms.arm import DEFAULT_ARM, default_arm
+from afc_mujoco.arms.arm import default_arm
 from afc_mujoco.arms.path import CirclePath
 from afc_mujoco.cli.paths import folder
 from afc_mujoco.controllers.afc import AFCController, AFCGains
@@ -128,7 +128,8 @@ def _print_report(report: RunReport, *, claims: bool) -> bool:
     """Print the table (and the claims); True when every claim holds."""
     rows = table_rows(report)
     arms = sorted({r.scenario.arm.name for r in report.results})
-    table = Table(title="Track error, MuJoCo vs the paper's Table 1" if arms == [DEFAULT_ARM]
+    compared = "paper (mm)" in rows[0]  # some case is one of Table 1's
+    table = Table(title="Track error, MuJoCo vs the paper's Table 1" if compared
                   else f"Track error on the arm{'s' if len(arms) > 1 else ''} {', '.join(arms)}")
     for column in rows[0]:
         left = column in ("controller", "disturbance", "verdict")
