@@ -34,11 +34,12 @@ class Registry(Generic[T]):
     """Name -> part class, for one kind of part ("controller" or "disturbance")."""
 
     def __init__(self, kind: str, entry_point_group: str, base: Callable[[], type],
-                 required: tuple[str, ...] = ()) -> None:
+                 required: tuple[str, ...] = (), check: Callable[[type[T]], str | None] | None = None) -> None:
         self.kind = kind
         self.entry_point_group = entry_point_group
         self._base = base  # the class every part must subclass (a callable: the base module imports this one)
         self.required = required  # class attributes a part must define (the base declares them, unset)
+        self._check = check  # what else is wrong with a part class (a sentence), or None
         self._parts: dict[str, type[T]] = {}
         self._references: dict[str, None] = {}  # loaded references, in order (file paths resolved)
         self._entry_points_loaded = False
@@ -59,6 +60,9 @@ class Registry(Generic[T]):
         if known is not None and known is not cls:
             if f"{known.__module__}.{known.__qualname__}" != f"{cls.__module__}.{cls.__qualname__}":
                 raise PartError(f"two {self.kind}s are named '{name}': {_where(known)} and {_where(cls)}")
+        problem = self._check(cls) if self._check is not None else None
+        if problem:
+            raise PartError(f"{self.kind} {cls.__name__} ({_where(cls)}) {problem}")
         self._parts[name] = cls
         return cls
 

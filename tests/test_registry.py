@@ -219,6 +219,16 @@ def test_a_part_needs_a_usable_name(tmp_path):
     assert "needs a name" in _one_line_error(f"{path}:UserPD")
 
 
+def test_a_controller_whose_parameters_name_another_part_is_refused(tmp_path):
+    """A subclass that only renames a built-in controller would take its parameters, which name the built-in
+    part: its scenarios would run the built-in one."""
+    path = _write(tmp_path / "renamed.py", "from afc_mujoco.controllers.pd import PDController\n\n\n"
+                                           "class Renamed(PDController):\n    name, label = 'renamed', 'renamed PD'\n")
+    message = _one_line_error(f"{path}:Renamed")
+    assert "takes PDGains, whose part is 'pd', not its name 'renamed': set part = 'renamed'" in message
+    assert "renamed" not in CONTROLLERS.names()
+
+
 def test_a_failed_import_can_be_retried_after_the_fix(tmp_path):
     path = _write(tmp_path / "later.py", "raise RuntimeError('not yet')\n")
     assert "not yet" in _one_line_error(f"{path}:UserPD")

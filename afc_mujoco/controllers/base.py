@@ -174,5 +174,14 @@ def model_param() -> str:
                       "or nominal (the MJCF's arm: a payload change is then a disturbance it is not told about)")
 
 
+def _parameters_of_another(cls: type[Controller]) -> str | None:
+    """Why a controller class's parameters do not name it as their part (scenarios find the controller by it)."""
+    part = cls.parameters.part
+    if part == cls.name:
+        return None
+    return (f"takes {cls.parameters.__name__}, whose part is {part!r}, not its name {cls.name!r}: set part = "
+            f"{cls.name!r} in its Parameters class")
+
+
 CONTROLLERS: Registry[Controller] = Registry("controller", "afc_mujoco.controllers", lambda: Controller,
-                                              required=("label", "color", "parameters"))
+                                              required=("label", "color", "parameters"), check=_parameters_of_another)
