@@ -26,7 +26,8 @@ def test_bench_writes_every_case_with_paper_values(run_cli, tmp_path: Path) -> N
         assert case["stable"] is True
         assert 0 < case["mean_error_m"] <= case["rms_error_m"] <= case["max_error_m"]
         assert case["parameters"]["simulation"]["duration_s"] == 1.0
-    assert "wall_time_s" in json.loads((tmp_path / "timings.json").read_text())
+    timings = json.loads((tmp_path / "timings.json").read_text())
+    assert timings["arm_steps_per_s"] == timings["arm_steps"] / (timings["wall_time_s"] - timings["compile_s"])
     assert "wall" not in (tmp_path / "results.json").read_text()
     for case in ("none", "torque", "spring", "harmonic"):
         assert case in out

@@ -148,10 +148,10 @@ def test_a_general_arm_in_the_split_step_takes_its_tip_from_the_next_instant_and
     (PD with tiny gains sags off the path), one that breaks the current rule (kp = 1e9); every bit as the
     numpy path's, with a 1 ms and a 2 ms control period."""
     stops: list[int] = []
-    compile_loop = simulation.compiled_loop
+    prepare_loop = simulation.prepared_loop
 
-    def recording_stops(parts):
-        loop = compile_loop(parts)
+    def recording_stops(parts, *arguments):
+        loop = prepare_loop(parts, *arguments)
         assert parts.placed is not None
 
         def run_steps(*arguments):
@@ -160,7 +160,7 @@ def test_a_general_arm_in_the_split_step_takes_its_tip_from_the_next_instant_and
             return k, where
         return run_steps
 
-    monkeypatch.setattr(simulation, "compiled_loop", recording_stops)
+    monkeypatch.setattr(simulation, "prepared_loop", recording_stops)
     settings = SimulationSettings(duration_s=1.0, control_substeps=substeps)
     arm = load_arm("three_link")
     scenarios = [Scenario(arm=arm, controller=gains, simulation=settings)
@@ -498,3 +498,38 @@ def test_without_numba_every_command_runs_on_the_numpy_path_and_compiled_says_ho
     assert insist.returncode == 2
     assert insist.stderr.strip() == ("afc-mujoco: error: the compiled engine needs numba: "
                                      "pip install 'afc-mujoco[fast]'")
+
+
+def test_compiling_a_loop_is_timed_apart_and_said_on_a_terminal_only(monkeypatch, capsys):
+    """prepared_loop calls the loop once with no step (k0 = k1 = 0), which compiles it where its machine code
+    is not cached: that time goes to compile_time_s, and a terminal is told; a cached loop adds nothing."""
+    from afc_mujoco.kernel import loop as loop_module
+
+    calls = []
+
+    def fake_loop(*arguments):
+        calls.append(arguments)
+        return 0, 0
+
+    class Terminal:
+        def __init__(self, tty):
+            self.tty, self.text = tty, ""
+
+        def isatty(self):
+            return self.tty
+
+        def write(self, text):
+            self.text += text
+
+        def flush(self):
+            pass
+
+    for cached, tty in ((False, True), (False, False), (True, True)):
+        monkeypatch.setattr(loop_module, "_compiled_loop", lambda parts, cached=cached: (fake_loop, cached))
+        stderr = Terminal(tty)
+        monkeypatch.setattr(sys, "stderr", stderr)
+        before = loop_module.compile_time_s()
+        assert loop_module.prepared_loop(None, "a", "b") is fake_loop
+        assert calls[-1] == (0, 0, "a", "b")
+        assert (loop_module.compile_time_s() > before) is not cached
+        assert ("compiling the simulation loop for these parts, once" in stderr.text) is (tty and not cached)

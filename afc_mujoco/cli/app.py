@@ -23,6 +23,7 @@ from afc_mujoco.controllers.afc import AFCController, AFCGains
 from afc_mujoco.errors import AfcMujocoError, Interrupted
 from afc_mujoco.kernel.law import ENGINE_VARIABLE
 from afc_mujoco.kernel.law import engine as choose_engine
+from afc_mujoco.kernel.loop import compile_time_s
 from afc_mujoco.limits import check_run
 from afc_mujoco.mujoco_warnings import silence_mujoco_warnings
 from afc_mujoco.outputs import OutputFolder
@@ -113,15 +114,22 @@ def _simulate_and_write(scenarios: list[Scenario], out: Path, command: str, *, r
         write_results(report, out, claims=claims)
         return report
     with StreamedRecording(out / RECORDING_FILE, scenarios, command=command, keep_process=False) as recording:
-        start = time.perf_counter()
+        start, compiled = time.perf_counter(), compile_time_s()
         results = simulate(scenarios, on_block=recording.add)
-        report = RunReport(results=results, wall_time_s=time.perf_counter() - start)
+        report = RunReport(results=results, wall_time_s=time.perf_counter() - start,
+                           compile_s=compile_time_s() - compiled)
         finishing = time.perf_counter()
         path = recording.finish(results, paper_record)
         waited = time.perf_counter() - finishing
         write_results(report, out, claims=claims)  # while the recording process exits
     console.print(f"wrote {path} ({waited:.2f} s after the simulation); open it with `afc-mujoco view {out}`")
     return report
+
+
+def _wall_text(report: RunReport) -> str:
+    """'1.05 s wall', and what of it compiled the loop (once per set of parts)."""
+    compiling = f", {report.compile_s:.1f} s of it compiling the loop, once" if report.compile_s > 0 else ""
+    return f"{report.wall_time_s:.2f} s wall{compiling}"
 
 
 def _print_report(report: RunReport, *, claims: bool) -> bool:
@@ -180,7 +188,7 @@ def bench(
     holds = _print_report(report, claims=claims)
     if not claims:
         console.print("the paper's claims concern its two-link arm: not judged on this arm")
-    console.print(f"wrote {out / 'results.json'} ({report.wall_time_s:.2f} s wall)")
+    console.print(f"wrote {out / 'results.json'} ({_wall_text(report)})")
     if check and not holds:
         raise typer.Exit(code=1)
 
@@ -218,7 +226,7 @@ def run(
         folder.claim(replace=overwrite)
         report = _simulate_and_write([scenario], out, "run", record=record, claims=False)
     _print_report(report, claims=False)
-    console.print(f"wrote {out / 'results.json'} ({report.wall_time_s:.2f} s wall)")
+    console.print(f"wrote {out / 'results.json'} ({_wall_text(report)})")
 
 
 @app.command()

@@ -20,6 +20,7 @@ import inspect
 import os
 import sys
 import tempfile
+import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -258,15 +259,38 @@ def cheap_optimisation() -> Iterator[None]:
 
 
 _LOADED: dict[str, Callable[..., tuple[int, int]]] = {}
+_compiled_s = [0.0]  # this process's time spent compiling loops [s]
+say_when_compiling = True  # a line on stderr, if it is a terminal, when a loop compiles (sweep workers: off)
 
 
-def compiled_loop(parts: LoopParts) -> Callable[..., tuple[int, int]]:
-    """The compiled `run_steps` for these parts: from this process's memory, the cache, or compiled now."""
+def compile_time_s() -> float:
+    """Seconds this process has spent compiling loops whose machine code was not in the cache."""
+    return _compiled_s[0]
+
+
+def prepared_loop(parts: LoopParts, *arguments: object) -> Callable[..., tuple[int, int]]:
+    """The compiled `run_steps` for these parts, its machine code compiled (or loaded) now by a call of no
+    step with the arguments of the batch's calls after k0 = k1 = 0: compiling time is counted apart
+    (`compile_time_s`), and said on a terminal."""
+    loop, cached = _compiled_loop(parts)
+    start = time.perf_counter()
+    if not cached and say_when_compiling and sys.stderr.isatty():
+        print(f"afc-mujoco: compiling the simulation loop for these parts, once (cached in {cache_folder()}; "
+              "about 20-40 s)...", file=sys.stderr, flush=True)
+    with cheap_optimisation():
+        loop(0, 0, *arguments)
+    if not cached:
+        _compiled_s[0] += time.perf_counter() - start
+    return loop
+
+
+def _compiled_loop(parts: LoopParts) -> tuple[Callable[..., tuple[int, int]], bool]:
+    """The `run_steps` for these parts, and whether its machine code is in memory or numba's cache already."""
     register_laws()
     source = source_of(parts)
     key = hashlib.sha256((source + _fingerprint(parts)).encode()).hexdigest()[:20]
     if key in _LOADED:
-        return _LOADED[key]
+        return _LOADED[key], True
     folder = cache_folder()
     try:
         folder.mkdir(parents=True, exist_ok=True)
@@ -283,7 +307,8 @@ def compiled_loop(parts: LoopParts) -> Callable[..., tuple[int, int]]:
     sys.modules[spec.name] = module  # numba's cache imports it by name when it loads the machine code
     spec.loader.exec_module(module)
     _LOADED[key] = module.run_steps
-    return module.run_steps
+    cached = any((folder / "__pycache__").glob(f"{path.stem}.run_steps-*.nbi"))  # numba's index of the machine code
+    return module.run_steps, cached
 
 
 def _write_atomically(path: Path, text: str) -> None:

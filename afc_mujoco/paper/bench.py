@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from afc_mujoco.controllers import AFCGains, PDGains
+from afc_mujoco.kernel.loop import compile_time_s
 from afc_mujoco.paper.table import DISTURBANCE_CASES, PAPER_DISTURBANCES, Claim, check_claims, paper_mean_error_m
 from afc_mujoco.results import case_record, record_rows, versions, write_json
 from afc_mujoco.sim.scenario import Scenario, SimulationSettings
@@ -46,6 +47,7 @@ class RunReport:
 
     results: list[ScenarioResult]
     wall_time_s: float
+    compile_s: float = 0.0  # of wall_time_s, compiling the loop (machine code not in the cache yet)
 
     @property
     def arm_steps(self) -> int:
@@ -67,9 +69,9 @@ class RunReport:
 
 def run_scenarios(scenarios: list[Scenario], *, keep_traces: bool = False) -> RunReport:
     """Simulate and time a list of scenarios."""
-    start = time.perf_counter()
+    start, compiled = time.perf_counter(), compile_time_s()
     results = simulate(scenarios, keep_traces=keep_traces)
-    return RunReport(results=results, wall_time_s=time.perf_counter() - start)
+    return RunReport(results=results, wall_time_s=time.perf_counter() - start, compile_s=compile_time_s() - compiled)
 
 
 def write_results(report: RunReport, out: Path, *, claims: bool) -> None:
@@ -78,10 +80,12 @@ def write_results(report: RunReport, out: Path, *, claims: bool) -> None:
     if claims:
         payload["paper_claims"] = [{"claim": c.text, "holds": c.holds} for c in report.claims()]
     write_json(out / "results.json", payload)
+    simulating_s = report.wall_time_s - report.compile_s
     write_json(out / "timings.json", {
         "wall_time_s": report.wall_time_s,
+        "compile_s": report.compile_s,
         "arm_steps": report.arm_steps,
-        "arm_steps_per_s": report.arm_steps / report.wall_time_s if report.wall_time_s > 0 else None,
+        "arm_steps_per_s": report.arm_steps / simulating_s if simulating_s > 0 else None,  # compiling left out
     })
 
 

@@ -16,7 +16,6 @@ sensor noise.
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import functools
 from collections.abc import Callable
@@ -42,8 +41,7 @@ from afc_mujoco.kernel.loop import (
     CONTINUE,
     NEED_NOISE,
     LoopParts,
-    cheap_optimisation,
-    compiled_loop,
+    prepared_loop,
 )
 from afc_mujoco.kernel.mujoco_c import timers_off
 from afc_mujoco.kernel.steps import drive, read_sensors, state_within, within
@@ -414,7 +412,6 @@ class _Kernel:
                 raise EngineError(f"this batch cannot run compiled: {parts}")
             return
         loop_parts, controller_arguments, commanded_arguments, signal_arrays, applier_arguments = parts
-        loop = compiled_loop(loop_parts)
         for dynamics in run.plant_dynamics:
             dynamics.read_plant_inertia(split)
         sums = ErrorAccumulator(n)
@@ -443,19 +440,17 @@ class _Kernel:
                 recorder.has_chain = True
         seen_arrays = tuple(seen)
         arguments = (*controller_arguments, *commanded_arguments, *signal_arrays, *applier_arguments)
-        compiling = True
+        loop = prepared_loop(loop_parts, 0, any_frozen, state, groups, trace_rows, estimate_rows, inertia_rows,
+                             track_arguments, seen_arrays, chain_arguments, noise_state, measurement_rows, *arguments)
 
         def run_compiled(k0: int, k1: int) -> bool:
             """Steps k0 … k1 − 1 in the compiled loop; Python only where an arm breaks a divergence rule or the
             sensor chain needs noise."""
-            nonlocal compiling
             phase, k = 0, k0
             while True:
-                with cheap_optimisation() if compiling else contextlib.nullcontext():  # the first call compiles
-                    k, where = loop(k, k1, phase, any_frozen, state, groups, trace_rows, estimate_rows, inertia_rows,
-                                    track_arguments, seen_arrays, chain_arguments, noise_state, measurement_rows,
-                                    *arguments)
-                compiling = False
+                k, where = loop(k, k1, phase, any_frozen, state, groups, trace_rows, estimate_rows, inertia_rows,
+                                track_arguments, seen_arrays, chain_arguments, noise_state, measurement_rows,
+                                *arguments)
                 if where == CONTINUE:
                     return True
                 if where == NEED_NOISE:

@@ -33,6 +33,7 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 from afc_mujoco.errors import AfcMujocoError
+from afc_mujoco.kernel import loop
 from afc_mujoco.mujoco_warnings import silence_mujoco_warnings
 from afc_mujoco.process_exit import exit_at_once
 from afc_mujoco.sim.scenario import Scenario
@@ -172,6 +173,7 @@ def _worker_start(progress_queue: Any, parts: LoadedParts = ((), ())) -> None:
     # before (multiprocessing's own, whose work `Process._bootstrap` has done: results sent, queues flushed).
     atexit.register(exit_at_once, 0)
     silence_mujoco_warnings()
+    loop.say_when_compiling = False  # each worker would say it, through the parent's progress bar
     _progress_queue = progress_queue
     try:
         load_parts(parts)
