@@ -9,6 +9,8 @@ The Python API (the README's "Python API" section has a runnable example):
 | `AFCGains`, `PDGains`, `PIDGains`, `CTCGains`, `TDCGains`, `DOBGains` | the built-in controllers' parameters |
 | `ConstantTorque`, `HarmonicForce`, `Spring`, `JointFriction`, `PayloadChange` | the built-in disturbances |
 | `CONTROLLERS`, `DISTURBANCES`, `Controller`, `Disturbance` | the registries and the base classes of parts |
+| `LawController`, `CompiledForm`, `law` | a controller the compiled loop runs too: its law, marked `@law` |
+| `run_sweep`, `build_spec`, `LocalExecutor`, `DaskExecutor` | a sweep into a folder, its specification, where it runs |
 | `bench_scenarios`, `field_scenarios` | the paper's eight cases; a field of controllers x cases |
 | `case_record` | one result as results.json holds it |
 | `AfcMujocoError` | the base class of every error a user can cause |
@@ -27,6 +29,10 @@ _EXPORTS = {
     "Spring": "afc_mujoco.disturbances", "JointFriction": "afc_mujoco.disturbances",
     "PayloadChange": "afc_mujoco.disturbances", "DISTURBANCES": "afc_mujoco.disturbances",
     "Disturbance": "afc_mujoco.disturbances",
+    "LawController": "afc_mujoco.controllers.base", "CompiledForm": "afc_mujoco.controllers.base",
+    "law": "afc_mujoco.kernel.law",
+    "run_sweep": "afc_mujoco.sweep.run", "build_spec": "afc_mujoco.sweep.spec",
+    "LocalExecutor": "afc_mujoco.sweep.executors", "DaskExecutor": "afc_mujoco.sweep.executors",
     "bench_scenarios": "afc_mujoco.paper.bench", "field_scenarios": "afc_mujoco.paper.bench",
     "case_record": "afc_mujoco.results", "AfcMujocoError": "afc_mujoco.errors",
 }

@@ -283,13 +283,15 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="shorter runs (2 s sweep scenarios)")
     parser.add_argument("--arms", default=",".join(SHIPPED_ARMS), help="arms of part 1, comma-separated")
     parser.add_argument("--no-sweep", action="store_true", help="part 1 only")
+    parser.add_argument("--no-per-batch", action="store_true", help="part 2 only")
     parser.add_argument("--json", type=Path, default=Path(__file__).with_name("throughput.json"))
     args = parser.parse_args()
     bytecode = compile_package()  # the sweep's worker processes then import it as from an installed package
 
     print(f"one batch, one process (closed loop on {', '.join(ENGINES)} vs bare mj_step of the same batch):")
     # PD with the paper's gains holds only the paper's arm (README: the gains do not carry over)
-    rows = [row for name in args.arms.split(",") for controller in (("afc", "pd") if name == DEFAULT_ARM else ("afc",))
+    arms = [] if args.no_per_batch else args.arms.split(",")
+    rows = [row for name in arms for controller in (("afc", "pd") if name == DEFAULT_ARM else ("afc",))
             for row in per_batch([1, 16, 256], args.repeats, args.fast_repeats, args.quick, load_arm(name), controller)]
     sweep = None
     if not args.no_sweep:

@@ -28,6 +28,14 @@ def test_python_api_example_runs_and_prints_each_scenario() -> None:
     assert all("friction+torque" in line and "mm" in line for line in lines)
 
 
+def test_every_name_the_package_exports_resolves_and_is_in_its_table() -> None:
+    import afc_mujoco
+
+    for name in afc_mujoco.__all__:
+        assert getattr(afc_mujoco, name) is not None
+        assert name == "__version__" or re.search(rf"`{name}[`(]", afc_mujoco.__doc__), name
+
+
 def test_user_controller_example_is_the_shipped_file() -> None:
     code = _block_after("### Your own controller", "python")
     assert code == (ROOT / "benchmarks" / "examples" / "critical_pd.py").read_text()
