@@ -94,9 +94,15 @@ class OutputFolder:
             folder = self.path / name
             if folder.is_dir() and any(any(folder.glob(p)) for p in patterns):
                 present.append(f"{name}/")
-        if (self.path / REPORT_AT_TOP[0]).is_file():
+        if self._report_at_top():
             present.append("a report's table.md and figures")
         return present
+
+    def _report_at_top(self) -> list[Path]:
+        """The files of a report written into this folder itself (`report RUN --to FOLDER`), if its table.md is."""
+        if not (self.path / REPORT_AT_TOP[0]).is_file():
+            return []
+        return [path for pattern in REPORT_AT_TOP for path in self.path.glob(pattern)]
 
     def holds_sweep(self) -> bool:
         """Whether the folder holds a sweep (its plan.json)."""
@@ -125,10 +131,8 @@ class OutputFolder:
         try:
             for name in RUN_FILES:
                 (self.path / name).unlink(missing_ok=True)
-            if (self.path / REPORT_AT_TOP[0]).is_file():
-                for pattern in REPORT_AT_TOP:
-                    for old in self.path.glob(pattern):
-                        old.unlink()
+            for old in self._report_at_top():
+                old.unlink()
             for name, patterns in RUN_FOLDERS.items():
                 folder = self.path / name
                 if not folder.is_dir():

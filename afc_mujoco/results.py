@@ -72,7 +72,7 @@ def write_json(path: Path, payload: dict[str, Any], *, item_per_line: bool = Fal
     """Write payload as indented JSON; NaN or Infinity anywhere is an error, not output.
 
     item_per_line: each item of the payload's lists on one line (a sweep's thousands of scenarios: one
-    line per scenario, and written by json's C encoder, which does not indent: 4x faster).
+    line per scenario, and written by json's C encoder, which does not indent: about 3x faster).
     """
     text = json_text(payload, item_per_line=item_per_line)
     write_atomic(path, lambda file: file.write(text))

@@ -23,11 +23,18 @@ from afc_mujoco.controllers.afc import AFCController, AFCGains
 from afc_mujoco.errors import AfcMujocoError, Interrupted
 from afc_mujoco.kernel.law import ENGINE_VARIABLE
 from afc_mujoco.kernel.law import engine as choose_engine
-from afc_mujoco.kernel.loop import compile_time_s
 from afc_mujoco.limits import check_run
 from afc_mujoco.mujoco_warnings import silence_mujoco_warnings
 from afc_mujoco.outputs import OutputFolder
-from afc_mujoco.paper.bench import RunReport, field_scenarios, paper_record, run_scenarios, table_rows, write_results
+from afc_mujoco.paper.bench import (
+    RunReport,
+    field_scenarios,
+    paper_record,
+    run_scenarios,
+    table_rows,
+    timed,
+    write_results,
+)
 from afc_mujoco.paper.table import DISTURBANCE_CASES
 from afc_mujoco.recording import RECORDING_FILE, StreamedRecording, viewer_command
 from afc_mujoco.recording.figures import write_report
@@ -114,12 +121,9 @@ def _simulate_and_write(scenarios: list[Scenario], out: Path, command: str, *, r
         write_results(report, out, claims=claims)
         return report
     with StreamedRecording(out / RECORDING_FILE, scenarios, command=command, keep_process=False) as recording:
-        start, compiled = time.perf_counter(), compile_time_s()
-        results = simulate(scenarios, on_block=recording.add)
-        report = RunReport(results=results, wall_time_s=time.perf_counter() - start,
-                           compile_s=compile_time_s() - compiled)
+        report = timed(lambda: simulate(scenarios, on_block=recording.add))
         finishing = time.perf_counter()
-        path = recording.finish(results, paper_record)
+        path = recording.finish(report.results, paper_record)
         waited = time.perf_counter() - finishing
         write_results(report, out, claims=claims)  # while the recording process exits
     console.print(f"wrote {path} ({waited:.2f} s after the simulation); open it with `afc-mujoco view {out}`")

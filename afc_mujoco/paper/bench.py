@@ -6,7 +6,7 @@ On its defaults it is the paper's experiment, {AFC, PD} x {none, torque, spring,
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -69,8 +69,13 @@ class RunReport:
 
 def run_scenarios(scenarios: list[Scenario], *, keep_traces: bool = False) -> RunReport:
     """Simulate and time a list of scenarios."""
+    return timed(lambda: simulate(scenarios, keep_traces=keep_traces))
+
+
+def timed(simulation: Callable[[], list[ScenarioResult]]) -> RunReport:
+    """The results of a simulation call, its wall time and what of it compiled loops [s]."""
     start, compiled = time.perf_counter(), compile_time_s()
-    results = simulate(scenarios, keep_traces=keep_traces)
+    results = simulation()
     return RunReport(results=results, wall_time_s=time.perf_counter() - start, compile_s=compile_time_s() - compiled)
 
 

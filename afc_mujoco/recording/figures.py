@@ -24,7 +24,7 @@ import numpy as np
 
 from afc_mujoco.controllers import CONTROLLERS
 from afc_mujoco.errors import AfcMujocoError
-from afc_mujoco.outputs import REPORT_AT_TOP
+from afc_mujoco.outputs import REPORT_AT_TOP, RUN_FILES
 from afc_mujoco.recording.entities import RECORDING_FILE, REFERENCE
 from afc_mujoco.recording.reader import RecordingContents, read_recording
 from afc_mujoco.results import OutputError, prepare_output_dir, record_rows, write_atomic
@@ -126,7 +126,7 @@ def _refuse_another_runs_folder(out_dir: Path, results_dir: Path) -> None:
     """ReportError if out_dir is the folder of another run (its figures would sit beside that run's results)."""
     if out_dir.resolve() == results_dir.resolve():
         return
-    for name in (RESULTS_FILE, RECORDING_FILE, "plan.json"):
+    for name in RUN_FILES:
         if (out_dir / name).exists():
             raise ReportError(f"'{out_dir}' holds another run ({name}): give --to a folder of its own, or leave "
                               f"it out ('{results_dir / 'figures'}')")
