@@ -688,3 +688,68 @@ def test_the_compiled_engine_insisted_on_refuses_a_controller_without_a_compiled
     assert not (tmp_path / "out").exists()
     assert CONTROLLERS.get(compiled).has_compiled_form() and CONTROLLERS.get("afc").has_compiled_form()
     assert not CONTROLLERS.get(plain).has_compiled_form()
+
+
+class _Messages:
+    """A progress queue holding these messages (get_nowait as multiprocessing's queue)."""
+
+    def __init__(self, messages):
+        self.messages = list(messages)
+
+    def get_nowait(self):
+        import queue
+
+        if not self.messages:
+            raise queue.Empty
+        return self.messages.pop(0)
+
+
+def test_a_workers_note_that_it_compiles_is_told_by_the_parent_once(monkeypatch):
+    """Workers send their `loop.tell_compiling` notes through the progress queue (a worker's own line would break
+    the parent's progress bar); the parent tells each note once, however many workers compile, and passes the
+    steps on."""
+    from afc_mujoco.kernel import loop
+    from afc_mujoco.sweep import executors
+
+    told, advanced = [], []
+    monkeypatch.setattr(loop, "tell_compiling", told.append)
+    steps = executors._BatchSteps(advanced.append)
+    executors._drain(_Messages([("steps", (0, 5)), ("compiling", "note"), ("steps", (1, 2)), ("compiling", "note"),
+                                ("compiling", "other")]), steps)
+    assert advanced == [5, 2] and told == ["note", "other"]
+    sent = []
+    monkeypatch.setattr(executors, "_progress_queue", type("Queue", (), {"put": lambda self, m: sent.append(m)})())
+    executors._tell_parent("note")
+    assert sent == [("compiling", "note")]
+
+
+def test_compiling_time_is_reported_apart_the_longest_of_any_one_process(tmp_path, run_cli, monkeypatch):
+    """A sweep's timings.json and its last line give what compiling took (the longest of any one process: the
+    workers compile at the same time) and leave it out of the arm-steps per second; an executor that does not
+    say gives null."""
+    from afc_mujoco.kernel import loop
+    from afc_mujoco.sweep import executors
+
+    times = executors._CompileTimes()
+    for process, seconds in (("host:1", 1.0), ("host:2", 2.5), ("host:1", 2.0)):
+        assert times.add(executors._Ran(["r"], seconds, process)) == ["r"]
+    assert times.longest_s == 3.0
+
+    real_run_batch = executors.run_batch
+
+    def compiling_batch(batch, progress=None):  # as if the batch's loop compiled for 0.2 s here
+        loop._compiled_s[0] += 0.2
+        return real_run_batch(batch, progress)
+
+    monkeypatch.setattr(executors, "run_batch", compiling_batch)
+    before = loop.compile_time_s()  # (more than 0.4 s later where the loop's machine code is not cached yet)
+    code, out, err = run_cli("sweep", "--workers", "1", "--batch-size", "6", "--no-figures", "--out",
+                             str(tmp_path / "sweep"), *(f"-p{p}" for p in GRID))
+    assert code == 0, err
+    timings = json.loads((tmp_path / "sweep" / "timings.json").read_text())
+    assert timings["compile_s"] == pytest.approx(loop.compile_time_s() - before) and timings["compile_s"] >= 0.4
+    assert timings["arm_steps_per_s"] == timings["arm_steps_run"] / (timings["wall_time_s"] - timings["compile_s"])
+    assert "ran 2 of 2 batches in" in out and f"about {timings['compile_s']:.1f} s of it compiling the loop, once" in out
+
+    run_sweep(build_spec(params=GRID), tmp_path / "other", executor=InterruptAfter(100), draw=False)
+    assert json.loads((tmp_path / "other" / "timings.json").read_text())["compile_s"] is None

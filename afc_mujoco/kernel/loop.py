@@ -260,7 +260,16 @@ def cheap_optimisation() -> Iterator[None]:
 
 _LOADED: dict[str, Callable[..., tuple[int, int]]] = {}
 _compiled_s = [0.0]  # this process's time spent compiling loops [s]
-say_when_compiling = True  # a line on stderr, if it is a terminal, when a loop compiles (sweep workers: off)
+
+
+def say_on_a_terminal(note: str) -> None:
+    """How a compile is told by default: a line on stderr if it is a terminal (tests and logs stay quiet)."""
+    if sys.stderr.isatty():
+        print(note, file=sys.stderr, flush=True)
+
+
+# Called with a line to show when a loop is about to compile (sweep workers: sent to the parent, which says it once).
+tell_compiling: Callable[[str], None] = say_on_a_terminal
 
 
 def compile_time_s() -> float:
@@ -271,12 +280,12 @@ def compile_time_s() -> float:
 def prepared_loop(parts: LoopParts, *arguments: object) -> Callable[..., tuple[int, int]]:
     """The compiled `run_steps` for these parts, its machine code compiled (or loaded) now by a call of no
     step with the arguments of the batch's calls after k0 = k1 = 0: compiling time is counted apart
-    (`compile_time_s`), and said on a terminal."""
+    (`compile_time_s`), and told (`tell_compiling`)."""
     loop, cached = _compiled_loop(parts)
     start = time.perf_counter()
-    if not cached and say_when_compiling and sys.stderr.isatty():
-        print(f"afc-mujoco: compiling the simulation loop for these parts, once (cached in {cache_folder()}; "
-              "about 20-40 s)...", file=sys.stderr, flush=True)
+    if not cached:
+        tell_compiling(f"afc-mujoco: compiling the simulation loop for these parts, once (cached in {cache_folder()}; "
+                       "about 20-40 s)...")
     with cheap_optimisation():
         loop(0, 0, *arguments)
     if not cached:

@@ -91,10 +91,14 @@ def sweep(
         say(f"wrote {path}")
     for note in outcome.figure_notes:
         say(note)
-    rate = outcome.arm_steps_run / outcome.wall_time_s / 1e6 if outcome.wall_time_s > 0 else 0.0
+    compile_s = outcome.compile_s or 0.0
+    simulating_s = outcome.wall_time_s - compile_s
+    rate = outcome.arm_steps_run / simulating_s / 1e6 if simulating_s > 0 else 0.0
     plural = "s" if runner.workers != 1 else ""
-    say(f"ran {outcome.batches_run} of {outcome.batches_total} batches in {outcome.wall_time_s:.1f} s wall "
-        f"({rate:.2f} M arm-steps/s, {runner.name} executor, {runner.workers} worker{plural})")
+    compiling = f", about {compile_s:.1f} s of it compiling the loop, once" if compile_s > 0 else ""
+    say(f"ran {outcome.batches_run} of {outcome.batches_total} batches in {outcome.wall_time_s:.1f} s wall{compiling} "
+        f"({rate:.2f} M arm-steps/s{' without it' if compiling else ''}, {runner.name} executor, "
+        f"{runner.workers} worker{plural})")
 
 
 def _print_parameters(console: Console) -> None:

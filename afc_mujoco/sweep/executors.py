@@ -23,6 +23,7 @@ import multiprocessing
 import os
 import queue as queue_module
 import signal
+import socket
 import threading
 import uuid
 from collections.abc import Callable, Iterator, Sequence
@@ -123,11 +124,27 @@ def run_batch(batch: Batch, progress: ProgressCallback | None = None) -> list[Sc
     return simulate(list(batch.scenarios), progress=progress)
 
 
-def _run_elsewhere(batch: Batch, progress: ProgressCallback | None = None) -> list[ScenarioResult]:
+@dataclass(frozen=True)
+class _Ran:
+    """A batch's results as a worker hands them back, with what compiling the loop cost that worker for it."""
+
+    results: list[ScenarioResult]
+    compile_s: float  # [s] spent compiling loops not in the cache yet (0 when every one was)
+    process: str  # which process ran it: the host and its pid
+
+
+def _timed_batch(batch: Batch, progress: ProgressCallback | None = None) -> _Ran:
+    """run_batch, with the time this process spent compiling loops for it."""
+    before = loop.compile_time_s()
+    results = run_batch(batch, progress)
+    return _Ran(results, loop.compile_time_s() - before, f"{socket.gethostname()}:{os.getpid()}")
+
+
+def _run_elsewhere(batch: Batch, progress: ProgressCallback | None = None) -> _Ran:
     """run_batch in a worker process; a user's part that fails is an AfcMujocoError saying where (its traceback's
     frames stay in the worker: the caller would get them as text)."""
     try:
-        return run_batch(batch, progress)
+        return _timed_batch(batch, progress)
     except Exception as error:
         failure = part_failure(error)
         if failure is None:
@@ -135,7 +152,7 @@ def _run_elsewhere(batch: Batch, progress: ProgressCallback | None = None) -> li
         raise AfcMujocoError(failure) from None
 
 
-def _quiet_batch(batch: Batch) -> list[ScenarioResult]:
+def _quiet_batch(batch: Batch) -> _Ran:
     """run_batch on a Dask worker, with MuJoCo's warnings about diverging arms silenced there too."""
     silence_mujoco_warnings()
     return _run_elsewhere(batch)
@@ -147,7 +164,11 @@ def largest_first(batches: Sequence[Batch]) -> list[Batch]:
 
 
 class Executor(Protocol):
-    """Runs batches; calls on_result(batch, results) in the calling thread as each one finishes."""
+    """Runs batches; calls on_result(batch, results) in the calling thread as each one finishes.
+
+    compile_s (optional for an executor of one's own): after run, the longest time any one of its processes spent
+    compiling the simulation loop (machine code not in the cache yet) [s]; processes compile at the same time, so
+    this is about what compiling added to the run's wall time."""
 
     name: str
     workers: int
@@ -160,6 +181,13 @@ class Executor(Protocol):
 
 _progress_queue: Any = None
 _load_error: str | None = None
+_STEPS, _COMPILING = "steps", "compiling"  # what a worker's message on the progress queue is about
+
+
+def _tell_parent(note: str) -> None:
+    """A worker's `loop.tell_compiling`: the note goes to the parent, which shows it once."""
+    if _progress_queue is not None:
+        _progress_queue.put((_COMPILING, note))
 
 
 def _worker_start(progress_queue: Any, parts: LoadedParts = ((), ())) -> None:
@@ -173,7 +201,7 @@ def _worker_start(progress_queue: Any, parts: LoadedParts = ((), ())) -> None:
     # before (multiprocessing's own, whose work `Process._bootstrap` has done: results sent, queues flushed).
     atexit.register(exit_at_once, 0)
     silence_mujoco_warnings()
-    loop.say_when_compiling = False  # each worker would say it, through the parent's progress bar
+    loop.tell_compiling = _tell_parent  # said by the parent (a worker's own line would break its progress bar)
     _progress_queue = progress_queue
     try:
         load_parts(parts)
@@ -181,11 +209,27 @@ def _worker_start(progress_queue: Any, parts: LoadedParts = ((), ())) -> None:
         _load_error = str(error)
 
 
-def _worker_run(batch: Batch) -> list[ScenarioResult]:
+def _worker_run(batch: Batch) -> _Ran:
     if _load_error is not None:
         raise AfcMujocoError(f"a sweep worker cannot load a part: {_load_error}")
     queue = _progress_queue
-    return _run_elsewhere(batch, progress=None if queue is None else lambda steps: queue.put((batch.batch_id, steps)))
+    return _run_elsewhere(batch, progress=None if queue is None
+                          else lambda steps: queue.put((_STEPS, (batch.batch_id, steps))))
+
+
+class _CompileTimes:
+    """The time each process spent compiling during a run, from the batches it handed back."""
+
+    def __init__(self) -> None:
+        self.by_process: dict[str, float] = {}
+
+    def add(self, ran: _Ran) -> list[ScenarioResult]:
+        self.by_process[ran.process] = self.by_process.get(ran.process, 0.0) + ran.compile_s
+        return ran.results
+
+    @property
+    def longest_s(self) -> float:
+        return max(self.by_process.values(), default=0.0)
 
 
 class LocalExecutor:
@@ -197,14 +241,23 @@ class LocalExecutor:
         self.workers = workers if workers is not None else (os.cpu_count() or 1)
         if self.workers < 1:
             raise ValueError("workers must be at least 1")
+        self.compile_s = 0.0
 
     def run(self, batches: Sequence[Batch], on_result: ResultCallback,
             progress: ProgressCallback | None = None) -> None:
         ordered = largest_first(batches)
-        if self.workers == 1 or len(ordered) <= 1:
-            for batch in ordered:
-                on_result(batch, run_batch(batch, progress))
-            return
+        compiling = _CompileTimes()
+        try:
+            if self.workers == 1 or len(ordered) <= 1:
+                for batch in ordered:
+                    on_result(batch, compiling.add(_timed_batch(batch, progress)))
+            else:
+                self._run_on_pool(ordered, on_result, progress, compiling)
+        finally:
+            self.compile_s = compiling.longest_s
+
+    def _run_on_pool(self, ordered: list[Batch], on_result: ResultCallback, progress: ProgressCallback | None,
+                     compiling: _CompileTimes) -> None:
         context = multiprocessing.get_context("spawn")  # no fork of a process with threads
         progress_queue = context.Queue()
         # concurrent.futures' pool, not multiprocessing.Pool: a worker that dies (a script without the
@@ -217,13 +270,13 @@ class LocalExecutor:
             pending = {pool.submit(_worker_run, batch): batch for batch in ordered}
             while pending:
                 done, _ = futures.wait(pending, timeout=0.1, return_when=futures.FIRST_COMPLETED)
-                _drain(progress_queue, steps.reported)
+                _drain(progress_queue, steps)
                 for future in sorted(done, key=lambda f: (f.exception() is not None, pending[f].batch_id)):
                     batch = pending.pop(future)
-                    results = future.result()
+                    results = compiling.add(future.result())
                     steps.finished(batch)
                     on_result(batch, results)
-            _drain(progress_queue, steps.reported)  # late ones, so that no worker waits to send them
+            _drain(progress_queue, steps)  # late ones, so that no worker waits to send them
         except BrokenProcessPool:
             _stop_workers(pool)
             raise SweepWorkerDied(
@@ -251,12 +304,19 @@ def _stop_workers(pool: ProcessPoolExecutor) -> None:
 class _BatchSteps:
     """Progress per batch, as the workers report it, passed on: a batch's steps not yet reported when its
     results arrive (they come through another queue, and may be ahead) are passed on then, and those that
-    arrive after are dropped, so that the arm-steps done agree with the batches done."""
+    arrive after are dropped, so that the arm-steps done agree with the batches done. A worker's note that it
+    compiles is told (`loop.tell_compiling`) once."""
 
     def __init__(self, progress: ProgressCallback | None) -> None:
         self.progress = progress
         self.passed_on: dict[int, int] = {}
         self.done: set[int] = set()
+        self.told: set[str] = set()
+
+    def compiling(self, note: str) -> None:
+        if note not in self.told:
+            self.told.add(note)
+            loop.tell_compiling(note)
 
     def reported(self, message: tuple[int, int]) -> None:
         batch_id, steps = message
@@ -273,11 +333,15 @@ class _BatchSteps:
             self.progress(steps)
 
 
-def _drain(progress_queue: Any, reported: Callable[[tuple[int, int]], None]) -> None:
-    """Hand the progress messages the workers have queued so far to reported (no waiting)."""
+def _drain(progress_queue: Any, steps: _BatchSteps) -> None:
+    """Hand the messages the workers have queued so far to steps (no waiting)."""
     try:
         while True:
-            reported(progress_queue.get_nowait())
+            kind, message = progress_queue.get_nowait()
+            if kind == _COMPILING:
+                steps.compiling(message)
+            else:
+                steps.reported(message)
     except queue_module.Empty:
         pass
 
@@ -326,6 +390,7 @@ class DaskExecutor:
         self.workers = workers if workers is not None else (os.cpu_count() or 1)
         if self.workers < 1:
             raise ValueError("workers must be at least 1")
+        self.compile_s = 0.0
 
     def run(self, batches: Sequence[Batch], on_result: ResultCallback,
             progress: ProgressCallback | None = None) -> None:
@@ -333,6 +398,7 @@ class DaskExecutor:
 
         from distributed import Client, LocalCluster, as_completed
 
+        self.compile_s = 0.0
         if not batches:
             return
         cluster = None
@@ -350,13 +416,14 @@ class DaskExecutor:
                 cluster.close()
             raise ClusterError(f"cannot reach the Dask scheduler '{self.address}': {error}") from None
         futures: dict[Any, Batch] = {}
+        compiling = _CompileTimes()
         try:
             run = uuid.uuid4().hex[:12]  # task keys unique on a scheduler shared with other sweeps
             futures = {client.submit(_quiet_batch, batch, key=f"afc-mujoco-{run}-batch-{batch.batch_id}",
                                      pure=False): batch for batch in largest_first(batches)}
             for future in as_completed(list(futures)):
                 batch = futures[future]
-                results = future.result()
+                results = compiling.add(future.result())
                 if progress is not None:
                     progress(batch.arm_steps)
                 on_result(batch, results)
@@ -364,6 +431,7 @@ class DaskExecutor:
             client.cancel(list(futures))
             raise
         finally:
+            self.compile_s = compiling.longest_s
             client.close()
             if cluster is not None:
                 cluster.close()

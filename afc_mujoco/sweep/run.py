@@ -6,7 +6,7 @@
 | `batches/batch-NNNNN.json`  | one finished batch's results, written atomically as soon as it finishes |
 | `results.csv`               | one row per scenario: `index`, every parameter of `sweep.parameters` (empty where it does not apply), `stable`, `diverged_at_s`, `mean_error_m`, `rms_error_m`, `max_error_m` [m] |
 | `results.json`              | the same scenarios with their full parameters as `results.case_record` writes them, the versions, `complete` |
-| `timings.json`              | wall time and arm-steps per second of the last invocation: the one file that changes between runs |
+| `timings.json`              | wall time, compiling time and arm-steps per second of the last invocation: the one file that changes between runs |
 | `figures/*.png`             | heat maps and line plots of the mean track error (extra `plot`) |
 | `INCOMPLETE`                | present while batches are missing (after Ctrl-C or a failure), with the command that finishes the sweep |
 
@@ -271,6 +271,7 @@ class SweepOutcome:
     batches_run: int
     arm_steps_run: int
     wall_time_s: float
+    compile_s: float | None = None  # of wall_time_s, about, compiling the loop (`Executor`); None: not said
     figures: tuple[Path, ...] = ()
     figure_notes: tuple[str, ...] = ()  # what the figures leave out, or why there are none
 
@@ -422,6 +423,12 @@ def _run(folder: RunFolder, plan: Plan, scenarios: list[Any], *, executor: Execu
                    executor, draw=draw)
 
 
+def _compile_s(executor: Executor) -> float | None:
+    """What the executor says its processes spent compiling in its last run (an executor of one's own may not)."""
+    said = getattr(executor, "compile_s", None)
+    return float(said) if isinstance(said, int | float) and not isinstance(said, bool) else None
+
+
 def _finish(folder: RunFolder, plan: Plan, scenarios: Sequence[Any], records: dict[int, dict[str, Any]],
             ran: list[Batch], batches_total: int, wall_time_s: float, executor: Executor, *,
             draw: bool) -> SweepOutcome:
@@ -444,19 +451,23 @@ def _finish(folder: RunFolder, plan: Plan, scenarios: Sequence[Any], records: di
     else:
         folder.mark_incomplete()
     arm_steps = sum(b.arm_steps for b in ran)
+    compile_s = _compile_s(executor)
+    simulating_s = wall_time_s - (compile_s or 0.0)
     write_json(out / "timings.json", {
         "wall_time_s": wall_time_s,
+        "compile_s": compile_s,
         "batches_run": len(ran),
         "scenarios_run": sum(len(b.indices) for b in ran),
         "arm_steps_run": arm_steps,
-        "arm_steps_per_s": arm_steps / wall_time_s if wall_time_s > 0 else None,
+        "arm_steps_per_s": arm_steps / simulating_s if simulating_s > 0 else None,  # compiling left out
         "executor": executor.name,
         "workers": executor.workers,
     })
     return SweepOutcome(
         out=out, complete=complete, scenarios_total=len(plan.points), scenarios_done=len(records),
         scenarios_stable=sum(1 for r in records.values() if r["stable"]), batches_total=batches_total,
-        batches_run=len(ran), arm_steps_run=arm_steps, wall_time_s=wall_time_s, figures=figure_paths,
+        batches_run=len(ran), arm_steps_run=arm_steps, wall_time_s=wall_time_s, compile_s=compile_s,
+        figures=figure_paths,
         figure_notes=notes,
     )
 
