@@ -690,6 +690,51 @@ def test_the_compiled_engine_insisted_on_refuses_a_controller_without_a_compiled
     assert not CONTROLLERS.get(plain).has_compiled_form()
 
 
+KICK = """
+from dataclasses import dataclass
+
+from afc_mujoco.disturbances.base import Applier, Disturbance
+from afc_mujoco.parameters import param
+
+
+class KickApplier(Applier):
+    per_step = True  # and no compiled form
+
+    def before_step(self, k, t):
+        self.batch.reshape(self.data.qfrc_applied)[self.has] = 1.0 if t < 0.01 else 0.0
+
+
+@dataclass(frozen=True, kw_only=True)
+class Kick(Disturbance):
+    name = "kick"
+    label = "a kick"
+    controller_sees = "nothing"
+    applier = KickApplier
+    size_nm: float = param(1.0, unit="N m", help="kick")
+"""
+
+
+def test_the_compiled_engine_insisted_on_refuses_a_disturbance_without_a_compiled_form_before_writing(
+        tmp_path, monkeypatch):
+    from afc_mujoco.disturbances import DISTURBANCES
+
+    pytest.importorskip("numba")
+    (tmp_path / "kick.py").write_text(KICK)
+    kick = DISTURBANCES.get(f"{tmp_path / 'kick.py'}:Kick")
+    assert not kick.applier.has_compiled_form()
+    assert all(kind.applier.has_compiled_form() for kind in DISTURBANCES if kind.applier and kind is not kick)
+    spec = build_spec(params=["disturbance=torque,kick", "duration_s=0.05"])
+    monkeypatch.setenv("AFC_MUJOCO_ENGINE", "compiled")
+    with pytest.raises(SweepError, match="the compiled engine cannot run the disturbance 'kick': an applier that "
+                                         "acts every step without a compiled form .*; --engine auto runs it on the "
+                                         "numpy path"):
+        run_sweep(spec, tmp_path / "out", executor=LocalExecutor(1), draw=False)
+    assert not (tmp_path / "out").exists()
+    monkeypatch.setenv("AFC_MUJOCO_ENGINE", "auto")
+    outcome = run_sweep(spec, tmp_path / "out", executor=LocalExecutor(1), draw=False)
+    assert outcome.complete and outcome.scenarios_stable == 2
+
+
 class _Messages:
     """A progress queue holding these messages (get_nowait as multiprocessing's queue)."""
 

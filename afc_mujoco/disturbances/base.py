@@ -90,6 +90,12 @@ class Applier:
         a batch with this applier takes the numpy path). Only asked of per-step appliers."""
         return None
 
+    @classmethod
+    def has_compiled_form(cls) -> bool:
+        """Whether the compiled loop may run this class: it acts only at the start, or defines `compiled` (which may
+        still return None for a batch it cannot run compiled)."""
+        return not cls.per_step or cls.compiled is not Applier.compiled
+
     def freeze(self, arms: np.ndarray) -> None:
         """Stop acting on the arms (n,) bool: they diverged and are held at rest."""
 

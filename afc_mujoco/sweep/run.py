@@ -342,8 +342,8 @@ def _new_plan(spec: SweepSpec | None, *, executor: Executor, batch_size: int,
 
 
 def _check_engine(scenarios: Sequence[Any]) -> None:
-    """Refuse, before any file is written, controllers the compiled engine cannot run when it is insisted on
-    (AFC_MUJOCO_ENGINE=compiled, `afc-mujoco --engine compiled`: every batch would fail)."""
+    """Refuse, before any file is written, controllers and disturbances the compiled engine cannot run when it is
+    insisted on (AFC_MUJOCO_ENGINE=compiled, `afc-mujoco --engine compiled`: every batch would fail)."""
     if engine() != "compiled":
         return
     missing = list(dict.fromkeys(s.controller_name for s in scenarios if not s.controller_class.has_compiled_form()))
@@ -351,6 +351,13 @@ def _check_engine(scenarios: Sequence[Any]) -> None:
         names, many = ", ".join(f"'{name}'" for name in missing), len(missing) > 1
         raise SweepError(f"the compiled engine cannot run the controller{'s' * many} {names}: no compiled form (a "
                          f"LawController has one); --engine auto runs {'them' if many else 'it'} on the numpy path")
+    applied = list(dict.fromkeys(d.name for s in scenarios for d in s.disturbances
+                                 if d.applier is not None and not d.applier.has_compiled_form()))
+    if applied:
+        names, many = ", ".join(f"'{name}'" for name in applied), len(applied) > 1
+        raise SweepError(f"the compiled engine cannot run the disturbance{'s' * many} {names}: an applier that acts "
+                         f"every step without a compiled form (its `compiled` method); --engine auto runs "
+                         f"{'them' if many else 'it'} on the numpy path")
 
 
 def _check_figures(plan: Plan) -> None:
