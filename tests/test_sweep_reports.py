@@ -104,3 +104,15 @@ def test_a_figure_the_sweep_cannot_draw_is_refused_before_it_runs(run_cli, tmp_p
     code, _, err = run_cli("sweep", *args, "-p", "duration_s=0.05", "--workers", "1", "--out", str(out),
                            "--no-figures")
     assert code == 0 and (out / "results.json").is_file()  # without figures, nothing to refuse
+
+
+def test_figures_over_a_swept_vector_parameter_are_drawn_and_checked(tmp_path):
+    """A vector parameter (lists in results.json and plan.json) is a line's or a panel's value, or a heat map's
+    axis: drawn, and checked before a resumed sweep runs (it was a traceback after the whole sweep had run)."""
+    pytest.importorskip("matplotlib")
+    params = ["disturbance=torque", "torque.torque_nm=5;2,3;4", "afc.c=0.5,0.7", "duration_s=0.2"]
+    outcome = run_sweep(build_spec(params=params), tmp_path, executor=Reporting())
+    assert [p.name for p in outcome.figures] == ["line_afc.c.png"] and outcome.figure_notes == ()
+    pair = FigureSpec(heatmaps=(("afc.c", "torque.torque_nm"),))
+    outcome = run_sweep(None, tmp_path, executor=Reporting(), resume=True, figures=pair)
+    assert [p.name for p in outcome.figures] == ["heatmap_afc.c_torque.torque_nm.png"] and outcome.figure_notes == ()

@@ -51,8 +51,15 @@ def load_rows(results_json: Path) -> tuple[list[dict[str, Any]], list[str]]:
     """(rows, swept parameter names) of a sweep's results.json; a row is a scenario's parameters
     plus stable and mean_error_m."""
     data = json.loads(Path(results_json).read_text(encoding="utf-8"))
-    rows = [{**r["sweep"], "stable": r["stable"], "mean_error_m": r["mean_error_m"]} for r in data["scenarios"]]
+    rows = [{**_hashable(r["sweep"]), "stable": r["stable"], "mean_error_m": r["mean_error_m"]}
+            for r in data["scenarios"]]
     return rows, list(data["swept"])
+
+
+def _hashable(point: dict[str, Any]) -> dict[str, Any]:
+    """A scenario's parameters with vectors (lists in JSON) as tuples: values that panels, lines and axes can
+    be keyed on."""
+    return {name: tuple(value) if isinstance(value, list) else value for name, value in point.items()}
 
 
 @dataclass(frozen=True)
@@ -238,11 +245,12 @@ def check_figures(spec: FigureSpec, points: Sequence[dict[str, Any]]) -> None:
     """FigureError for the first figure of spec that a sweep of these points could not draw, whatever its
     results (checked before it runs)."""
     swept = varying(points)
+    rows = [_hashable(point) for point in points]
     for axes in _axes(spec):
         if len(axes) == 2:
-            _heatmap_panels(points, swept, axes[0], axes[1])
+            _heatmap_panels(rows, swept, axes[0], axes[1])
         else:
-            _line_series(points, swept, axes[0])
+            _line_series(rows, swept, axes[0])
 
 
 def heatmap(figure_class: Any, rows: Sequence[dict[str, Any]], swept: Sequence[str], x: str, y: str,
