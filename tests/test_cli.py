@@ -220,3 +220,14 @@ def test_the_console_script_exits_with_the_commands_code():
     assert bad.returncode == 2 and bad.stderr.startswith("afc-mujoco: error: No such option: --nonsense")
     version = subprocess.run([*command, "--version"], capture_output=True, text=True)
     assert version.returncode == 0 and version.stdout.startswith("afc-mujoco ")
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["sweep", "--engine", "compiled", "-p", "afc.c=0.5"],
+     "--engine is an option of afc-mujoco itself: give it before the command, as in afc-mujoco --engine ... sweep"),
+    (["bench", "--version"], "--version is an option of afc-mujoco itself: afc-mujoco --version"),
+])
+def test_an_option_of_the_program_given_after_the_command_says_where_it_goes(run_cli, args, message):
+    """(click suggested one of the command's own options: 'No such option: --engine (Possible options: --line)'.)"""
+    code, _, err = run_cli(*args)
+    assert (code, err) == (2, f"afc-mujoco: error: {message}\n")

@@ -362,6 +362,19 @@ def test_bad_dask_addresses_are_one_line(run_cli, tmp_path, address):
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.parametrize(("options", "message"), [
+    (["--executor", "local", "--scheduler", "tcp://127.0.0.1:1"],
+     "--scheduler is the address of a Dask scheduler: it goes with --executor dask, not local"),
+    (["--resume", "--batch-size", "3"], "--batch-size cuts a new sweep into batches: a resumed sweep keeps its plan's"),
+])
+def test_sweep_options_that_contradict_each_other_are_one_line(run_cli, tmp_path, options, message):
+    """(An explicit --executor local with --scheduler said the dask extra was missing; --batch-size on a resume
+    was ignored without a word.)"""
+    code, _, err = run_cli("sweep", "-p", "afc.c=0.5", *options, "--out", str(tmp_path / "out"))
+    assert code == 2 and err.startswith(ERROR + message) and err.count("\n") == 1, err
+    assert not (tmp_path / "out").exists()
+
+
 def test_a_full_disk_while_writing_results_is_one_line_and_leaves_nothing(run_cli, tmp_path, monkeypatch):
     import afc_mujoco.results as results
 

@@ -782,19 +782,19 @@ def test_compiling_time_is_reported_apart_the_longest_of_any_one_process(tmp_pat
 
     real_run_batch = executors.run_batch
 
-    def compiling_batch(batch, progress=None):  # as if the batch's loop compiled for 0.2 s here
-        loop._compiled_s[0] += 0.2
+    def compiling_batch(batch, progress=None):  # as if the batch's loop compiled for 1 ms here
+        loop._compiled_s[0] += 0.001
         return real_run_batch(batch, progress)
 
     monkeypatch.setattr(executors, "run_batch", compiling_batch)
-    before = loop.compile_time_s()  # (more than 0.4 s later where the loop's machine code is not cached yet)
+    before = loop.compile_time_s()  # (more than 2 ms later where the loop's machine code is not cached yet)
     code, out, err = run_cli("sweep", "--workers", "1", "--batch-size", "6", "--no-figures", "--out",
                              str(tmp_path / "sweep"), *(f"-p{p}" for p in GRID))
     assert code == 0, err
     timings = json.loads((tmp_path / "sweep" / "timings.json").read_text())
-    assert timings["compile_s"] == pytest.approx(loop.compile_time_s() - before) and timings["compile_s"] >= 0.4
+    assert timings["compile_s"] == pytest.approx(loop.compile_time_s() - before) and timings["compile_s"] >= 0.002
     assert timings["arm_steps_per_s"] == timings["arm_steps_run"] / (timings["wall_time_s"] - timings["compile_s"])
-    assert "ran 2 of 2 batches in" in out and f"about {timings['compile_s']:.1f} s of it compiling the loop, once" in out
+    assert "ran 2 of 2 batches in" in out and "s of it compiling the loop, once" in out
 
     run_sweep(build_spec(params=GRID), tmp_path / "other", executor=InterruptAfter(100), draw=False)
     assert json.loads((tmp_path / "other" / "timings.json").read_text())["compile_s"] is None

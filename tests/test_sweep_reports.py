@@ -116,3 +116,27 @@ def test_figures_over_a_swept_vector_parameter_are_drawn_and_checked(tmp_path):
     pair = FigureSpec(heatmaps=(("afc.c", "torque.torque_nm"),))
     outcome = run_sweep(None, tmp_path, executor=Reporting(), resume=True, figures=pair)
     assert [p.name for p in outcome.figures] == ["heatmap_afc.c_torque.torque_nm.png"] and outcome.figure_notes == ()
+
+
+def test_the_eta_and_the_rate_leave_out_what_came_before_the_first_steps(monkeypatch):
+    """Workers' start and the loop's compiling come before the first steps: the ETA and the rate count from those
+    (a sweep that compiled for a minute said 'ETA 119 s' a second before it ended); small rates are not zero."""
+    import types
+
+    from afc_mujoco.sweep import progress as progress_module
+    from afc_mujoco.sweep.progress import rate_text
+
+    clock = [0.0]
+    monkeypatch.setattr(progress_module, "time", types.SimpleNamespace(perf_counter=lambda: clock[0]))
+    log = io.StringIO()
+    plain = PlainProgress(log, every_s=1e9)
+    plain.start(arm_steps=4000, arm_steps_done=0, scenarios=4, scenarios_done=0, batches=4, batches_done=0,
+                executor="local", workers=1)
+    for now in (60.0, 61.0):  # the first steps come back after a minute of compiling, the next a second later
+        clock[0] = now
+        plain.advance(1000)
+        plain.batch_done(1)
+    assert log.getvalue().splitlines()[1:] == ["sweep: 1/4 batches, 1/4 scenarios, 25 %, 60 s elapsed",
+                                               "sweep: 2/4 batches, 2/4 scenarios, 50 %, 61 s elapsed, ETA 2 s"]
+    assert (rate_text(1.234e6), rate_text(4.1e3), rate_text(950.0)) == (
+        "1.23 M arm-steps/s", "4.1 k arm-steps/s", "950 arm-steps/s")

@@ -341,6 +341,18 @@ def _error(message: object) -> None:
           file=sys.stderr)
 
 
+def _usage_message(error: Exception, message: str) -> str:
+    """Click's message, or for an option of afc-mujoco itself given after the command (`sweep --engine
+    compiled`, for which click suggests one of the command's options) where it goes."""
+    name = getattr(error, "option_name", None)
+    if type(error).__name__ != "NoSuchOption" or name not in ("--engine", "--version"):
+        return message
+    if name == "--version":
+        return "--version is an option of afc-mujoco itself: afc-mujoco --version"
+    command = getattr(getattr(error, "ctx", None), "info_name", None) or "COMMAND"
+    return f"--engine is an option of afc-mujoco itself: give it before the command, as in afc-mujoco --engine ... {command}"
+
+
 def main() -> None:
     """Console entry point: bad input is one line on stderr and exit code 2, never a traceback.
 
@@ -369,7 +381,7 @@ def main() -> None:
         if type(error).__name__ == "NoArgsIsHelpError":  # bare `afc-mujoco`: the message is the help
             print(message)
         else:
-            _error(message)
+            _error(_usage_message(error, message))
         sys.exit(getattr(error, "exit_code", 2))
     except Exception as error:  # a user's own part failing is an error of its input; this package's keep their traceback
         failure = part_failure(error)

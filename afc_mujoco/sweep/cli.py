@@ -17,7 +17,7 @@ from afc_mujoco.cli.paths import folder
 from afc_mujoco.limits import local_workers
 from afc_mujoco.sweep.executors import DEFAULT_BATCH_SIZE, DaskExecutor, LocalExecutor
 from afc_mujoco.sweep.parameters import SweepError, parameter_table
-from afc_mujoco.sweep.progress import PlainProgress, RichProgress, SweepProgress
+from afc_mujoco.sweep.progress import PlainProgress, RichProgress, SweepProgress, rate_text
 from afc_mujoco.sweep.run import run_sweep
 from afc_mujoco.sweep.spec import build_spec
 
@@ -44,11 +44,12 @@ def sweep(
                                        "timings.json and figures/.")] = Path("results/sweep"),
     workers: Annotated[int, typer.Option("--workers", min=1, help="Worker processes (local) or "
                                           "workers of the local Dask cluster; at most one per core.")] = _WORKERS,
-    batch_size: Annotated[int, typer.Option("--batch-size", min=1, help="At most this many scenarios "
-                                             "per MuJoCo model.")] = DEFAULT_BATCH_SIZE,
-    executor: Annotated[ExecutorName, typer.Option(
+    batch_size: Annotated[int | None, typer.Option(
+        "--batch-size", min=1, help=f"At most this many scenarios per MuJoCo model (a new sweep's; default "
+        f"{DEFAULT_BATCH_SIZE}).", show_default=False)] = None,
+    executor: Annotated[ExecutorName | None, typer.Option(
         "--executor", help="local: a process pool on this machine; dask: Dask distributed tasks "
-        "(extra 'cluster').")] = ExecutorName.local,
+        "(extra 'cluster'). Default: local, or dask with --scheduler.", show_default=False)] = None,
     scheduler: Annotated[str | None, typer.Option(
         "--scheduler", help="Address of a running Dask scheduler (implies --executor dask); without it "
         "dask starts a local cluster.", show_default=False)] = None,
@@ -70,6 +71,10 @@ def sweep(
         return
     param = [*(param or []), *([] if arm is None else [f"arm={arm}"])]
     given = spec_file is not None or bool(param)
+    if resume and batch_size is not None:
+        raise SweepError("--batch-size cuts a new sweep into batches: a resumed sweep keeps its plan's (drop it)")
+    if scheduler is not None and executor is ExecutorName.local:
+        raise SweepError("--scheduler is the address of a Dask scheduler: it goes with --executor dask, not local")
     if not given and not resume:
         raise SweepError("nothing to sweep: give a TOML file and/or -p NAME=VALUES (see --list-parameters)")
     spec = build_spec(spec_file, param or (), heatmaps=heatmap or (), lines=line or ()) \
@@ -81,11 +86,13 @@ def sweep(
             print(f"afc-mujoco: {note}", file=sys.stderr)
     runner = DaskExecutor(scheduler, workers) if executor is ExecutorName.dask or scheduler else LocalExecutor(workers)
     progress: SweepProgress = RichProgress() if sys.stderr.isatty() else PlainProgress(sys.stderr)
-    outcome = run_sweep(spec, out, executor=runner, batch_size=batch_size, resume=resume, overwrite=overwrite,
+    outcome = run_sweep(spec, out, executor=runner, batch_size=batch_size or DEFAULT_BATCH_SIZE, resume=resume,
+                        overwrite=overwrite,
                         progress=progress, draw=figures, figures=spec.figures if spec else wanted)
     unstable = outcome.scenarios_done - outcome.scenarios_stable
     say = lambda text: console.print(text, soft_wrap=True, highlight=False, markup=False)  # noqa: E731
-    say(f"wrote {outcome.out / 'results.csv'} and results.json: {outcome.scenarios_total} scenarios, "
+    total = outcome.scenarios_total
+    say(f"wrote {outcome.out / 'results.csv'} and results.json: {total} scenario{'s' if total != 1 else ''}, "
         f"{outcome.scenarios_stable} stable, {unstable} unstable")
     for path in outcome.figures:
         say(f"wrote {path}")
@@ -93,11 +100,11 @@ def sweep(
         say(note)
     compile_s = outcome.compile_s or 0.0
     simulating_s = outcome.wall_time_s - compile_s
-    rate = outcome.arm_steps_run / simulating_s / 1e6 if simulating_s > 0 else 0.0
+    rate = rate_text(outcome.arm_steps_run / simulating_s if simulating_s > 0 else 0.0)
     plural = "s" if runner.workers != 1 else ""
     compiling = f", about {compile_s:.1f} s of it compiling the loop, once" if compile_s > 0 else ""
     say(f"ran {outcome.batches_run} of {outcome.batches_total} batches in {outcome.wall_time_s:.1f} s wall{compiling} "
-        f"({rate:.2f} M arm-steps/s{' without it' if compiling else ''}, {runner.name} executor, "
+        f"({rate}{' without it' if compiling else ''}, {runner.name} executor, "
         f"{runner.workers} worker{plural})")
 
 

@@ -119,7 +119,8 @@ def left_out(rows: Sequence[dict[str, Any]], axes: Sequence[str]) -> str | None:
         instead = [n for n in instead if any(r.get(n) is not None for r in own)]
         see = f"; see {', '.join(instead)}" if instead else ""
         count = f"{len(own)} scenario{'s' if len(own) != 1 else ''}"
-        parts.append(f"{count} of {controller} ({', '.join(absent)} does not apply to them{see})")
+        parts.append(f"{count} of {controller} ({', '.join(absent)} does not apply to "
+                     f"{'them' if len(own) != 1 else 'it'}{see})")
     return "; ".join(parts)
 
 

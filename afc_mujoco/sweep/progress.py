@@ -34,6 +34,32 @@ def start_line(*, arm_steps: int, arm_steps_done: int, scenarios: int, scenarios
             f"{workers} worker{'s' if workers != 1 else ''}{idle}")
 
 
+def rate_text(arm_steps_per_s: float) -> str:
+    """'1.23 M arm-steps/s', '4.1 k arm-steps/s' or '950 arm-steps/s': a small rate not shown as zero."""
+    if arm_steps_per_s >= 1e6:
+        return f"{arm_steps_per_s / 1e6:.2f} M arm-steps/s"
+    if arm_steps_per_s >= 1e3:
+        return f"{arm_steps_per_s / 1e3:.1f} k arm-steps/s"
+    return f"{arm_steps_per_s:.0f} arm-steps/s"
+
+
+class _Rate:
+    """Arm-steps per second since the first steps came back: the workers' start and the loop's compiling, which
+    come before them, left out (the rest of the sweep will not pay them again)."""
+
+    def __init__(self) -> None:
+        self.first: tuple[float, int] | None = None  # (when, steps done by then)
+
+    def per_s(self, steps: int) -> float | None:
+        """The rate once steps have come back twice (None before)."""
+        now = time.perf_counter()
+        if self.first is None:
+            self.first = (now, steps)
+            return None
+        since, before = self.first
+        return (steps - before) / (now - since) if now > since and steps > before else None
+
+
 class NoProgress:
     """Reports nothing."""
 
@@ -60,6 +86,8 @@ class PlainProgress:
     def start(self, *, arm_steps: int, arm_steps_done: int, scenarios: int, scenarios_done: int, batches: int,
               batches_done: int, executor: str, workers: int) -> None:
         self.total, self.steps, self.steps_run = max(arm_steps, 1), arm_steps_done, 0
+        self.rate = _Rate()
+        self.per_s: float | None = None
         self.scenarios, self.scenarios_done = scenarios, scenarios_done
         self.batches, self.batches_done = batches, batches_done
         self.started = self.last = time.perf_counter()
@@ -70,6 +98,7 @@ class PlainProgress:
     def advance(self, arm_steps: int) -> None:
         self.steps += arm_steps
         self.steps_run += arm_steps
+        self.per_s = self.rate.per_s(self.steps_run)
         if time.perf_counter() - self.last >= self.every_s:
             self._status()
 
@@ -83,7 +112,7 @@ class PlainProgress:
         elapsed = now - self.started
         fraction = min(self.steps / self.total, 1.0)
         left = self.total - self.steps
-        eta = f", ETA {elapsed * left / self.steps_run:.0f} s" if self.steps_run > 0 and left > 0 else ""
+        eta = f", ETA {left / self.per_s:.0f} s" if self.per_s and left > 0 else ""
         self._print(f"sweep: {self.batches_done}/{self.batches} batches, {self.scenarios_done}/{self.scenarios} "
                     f"scenarios, {100 * fraction:.0f} %, {elapsed:.0f} s elapsed{eta}")
 
@@ -114,8 +143,8 @@ class RichProgress:
         )
 
         self.console = self.console or Console(stderr=True)
-        self.started = time.perf_counter()
         self.steps = 0
+        self.rate = _Rate()
         self.scenarios, self.scenarios_done = scenarios, scenarios_done
         self.console.print(start_line(arm_steps=arm_steps, arm_steps_done=arm_steps_done, scenarios=scenarios,
                                       scenarios_done=scenarios_done, batches=batches, batches_done=batches_done,
@@ -134,9 +163,11 @@ class RichProgress:
 
     def advance(self, arm_steps: int) -> None:
         self.steps += arm_steps
-        elapsed = time.perf_counter() - self.started
-        rate = f"{self.steps / elapsed / 1e6:.2f} M arm-steps/s" if elapsed > 0 else ""
-        self.progress.update(self.task, advance=arm_steps, rate=rate)
+        per_s = self.rate.per_s(self.steps)
+        if per_s is None:
+            self.progress.update(self.task, advance=arm_steps)
+        else:
+            self.progress.update(self.task, advance=arm_steps, rate=rate_text(per_s))
 
     def batch_done(self, scenarios: int) -> None:
         self.scenarios_done += scenarios
