@@ -231,3 +231,22 @@ def test_an_option_of_the_program_given_after_the_command_says_where_it_goes(run
     """(click suggested one of the command's own options: 'No such option: --engine (Possible options: --line)'.)"""
     code, _, err = run_cli(*args)
     assert (code, err) == (2, f"afc-mujoco: error: {message}\n")
+
+
+def test_the_table_on_a_narrow_terminal_wraps_its_headers_and_cuts_no_value(run_cli, monkeypatch, tmp_path):
+    """(On 80 columns the values were cut: 'mean (m…' over '0.09…'.)"""
+    import io
+
+    from rich.console import Console
+
+    from afc_mujoco.cli import app as app_module
+
+    screen = io.StringIO()
+    monkeypatch.setattr(app_module, "console", Console(width=80, file=screen))
+    code, _, err = run_cli("run", "--duration", "0.3", "--no-record", "--out", str(tmp_path / "out"))
+    assert code == 0, err
+    record = json.loads((tmp_path / "out" / "results.json").read_text())["cases"][0]
+    text = screen.getvalue()
+    for name in ("mean_error_m", "rms_error_m", "max_error_m"):
+        assert f"{record[name] * 1e3:.4f}" in text, text
+    assert "…" not in text

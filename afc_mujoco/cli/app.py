@@ -145,7 +145,8 @@ def _print_report(report: RunReport, *, claims: bool) -> bool:
                   else f"Track error on the arm{'s' if len(arms) > 1 else ''} {', '.join(arms)}")
     for column in rows[0]:
         left = column in ("controller", "disturbance", "verdict")
-        table.add_column(column, justify="left" if left else "right", no_wrap=True)
+        widest = max(len(row[column]) for row in rows)  # a value is never cut; on a narrow terminal headers wrap
+        table.add_column(column, justify="left" if left else "right", min_width=widest, overflow="fold")
     for row in rows:
         table.add_row(*row.values())
     console.print(table)
