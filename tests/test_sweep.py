@@ -196,7 +196,7 @@ def test_toml_file_grids_and_figures(tmp_path):
     ("[grid]\n\"afc.cc\" = 1\n", "[grid] unknown parameter 'afc.cc' (did you mean 'afc.c'?)"),
     ("[grid]\n\"afc.c\" = -1\n",
      "[grid] parameter 'afc.c': -1.0 is not allowed: afc.c must be a positive finite number, got -1.0"),
-    ("[grid]\n\"afc.c\" = true\n", "[grid] parameter 'afc.c': True is not a number"),
+    ("[grid]\n\"afc.c\" = true\n", "[grid] parameter 'afc.c': true is not a number"),  # TOML's spelling
     ("[grid]\n\"afc.c\" = []\n", "[grid] parameter 'afc.c': empty list"),
     ("[grid]\n\"afc.c\" = { start = 1, stop = 2 }\n",
      "[grid] parameter 'afc.c': a range table needs start, stop, count (and optionally spacing)"),

@@ -308,7 +308,8 @@ def scalar(parameter: Parameter, value: Any) -> Value:
     name = parameter.name
     if parameter.kind in ("float", "int"):
         if isinstance(value, bool) or not isinstance(value, int | float | str):
-            raise SweepError(f"parameter '{name}': {value!r} is not a number")
+            raise SweepError(f"parameter '{name}': {format_value(value) if isinstance(value, bool) else repr(value)} "
+                             "is not a number")
         try:
             number = _number(name, value) if isinstance(value, str) else float(value)
         except OverflowError:  # an integer beyond any float (TOML integers have no size limit)
