@@ -798,3 +798,36 @@ def test_compiling_time_is_reported_apart_the_longest_of_any_one_process(tmp_pat
 
     run_sweep(build_spec(params=GRID), tmp_path / "other", executor=InterruptAfter(100), draw=False)
     assert json.loads((tmp_path / "other" / "timings.json").read_text())["compile_s"] is None
+
+
+class FailAfter(InterruptAfter):
+    """A local executor whose batch `after` fails, as a user's part that raises does."""
+
+    def run(self, batches, on_result, progress=None):
+        from afc_mujoco.errors import AfcMujocoError
+
+        try:
+            super().run(batches, on_result, progress)
+        except KeyboardInterrupt:
+            raise AfcMujocoError("the controller 'x' failed") from None
+
+
+def test_a_new_sweep_that_fails_before_any_batch_finished_leaves_nothing(tmp_path):
+    """(It left plan.json, an INCOMPLETE saying --resume, and results files of no scenario.) A folder of the user's
+    keeps its own files; once a batch has finished, the sweep is kept for --resume."""
+    from afc_mujoco.errors import AfcMujocoError
+
+    spec = build_spec(params=GRID)
+    with pytest.raises(AfcMujocoError, match="the controller 'x' failed"):
+        run_sweep(spec, tmp_path / "new", executor=FailAfter(0), batch_size=3, draw=False)
+    assert not (tmp_path / "new").exists()
+    (tmp_path / "own").mkdir()
+    (tmp_path / "own" / "notes.txt").write_text("mine")
+    with pytest.raises(AfcMujocoError):
+        run_sweep(spec, tmp_path / "own", executor=FailAfter(0), batch_size=3, draw=False)
+    assert [p.name for p in (tmp_path / "own").iterdir()] == ["notes.txt"]
+    with pytest.raises(AfcMujocoError):
+        run_sweep(spec, tmp_path / "kept", executor=FailAfter(1), batch_size=3, draw=False)
+    assert (tmp_path / "kept" / "INCOMPLETE").is_file() and len(list((tmp_path / "kept" / "batches").iterdir())) == 1
+    outcome = run_sweep(None, tmp_path / "kept", executor=LocalExecutor(1), resume=True, draw=False)
+    assert outcome.complete and outcome.batches_run == 3

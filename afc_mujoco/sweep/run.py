@@ -8,7 +8,7 @@
 | `results.json`              | the same scenarios with their full parameters as `results.case_record` writes them, the versions, `complete` |
 | `timings.json`              | wall time, compiling time and arm-steps per second of the last invocation: the one file that changes between runs |
 | `figures/*.png`             | heat maps and line plots of the mean track error (extra `plot`) |
-| `INCOMPLETE`                | present while batches are missing (after Ctrl-C or a failure), with the command that finishes the sweep |
+| `INCOMPLETE`                | present while batches are missing (after Ctrl-C, a dead worker, or a failure once a batch had finished: a new sweep that fails before leaves no file), with the command that finishes the sweep |
 
 The folder holds this one sweep (`outputs`): it is locked while the sweep runs, a folder holding
 another run (a sweep, a bench) is refused unless --resume (the same sweep) or --overwrite (whose
@@ -42,7 +42,7 @@ from afc_mujoco.paper.bench import paper_record
 from afc_mujoco.results import outcome, versions, write_atomic, write_json
 from afc_mujoco.sim.metrics import TrackingMetrics
 from afc_mujoco.sim.simulation import ScenarioResult
-from afc_mujoco.sweep.executors import DEFAULT_BATCH_SIZE, Batch, Executor, plan_batches
+from afc_mujoco.sweep.executors import DEFAULT_BATCH_SIZE, Batch, Executor, SweepWorkerDied, plan_batches
 from afc_mujoco.sweep.parameters import (
     Point,
     SweepError,
@@ -315,17 +315,27 @@ def run_sweep(
     planned = None if resume else _new_plan(spec, executor=executor, batch_size=batch_size, figures=wanted)
     if planned is not None and draw:
         _check_figures(planned[0])
+    existed = Path(out).exists()
     with OutputFolder.open(out) as output:
         folder = RunFolder(output.path)
         if planned is None:
             plan, scenarios = _resumed(output, folder, spec, workers=executor.workers, figures=wanted, draw=draw)
-        else:
-            plan, scenarios = planned
-            hint = ("add --resume to finish it, or --overwrite to replace it" if output.holds_sweep()
-                    else "add --overwrite to replace it, or choose another --out")
-            output.claim(replace=overwrite, hint=hint)
-            folder.start(plan)
-        return _run(folder, plan, scenarios, executor=executor, progress=progress, draw=draw)
+            return _run(folder, plan, scenarios, executor=executor, progress=progress, draw=draw)
+        plan, scenarios = planned
+        hint = ("add --resume to finish it, or --overwrite to replace it" if output.holds_sweep()
+                else "add --overwrite to replace it, or choose another --out")
+        output.claim(replace=overwrite, hint=hint)
+        folder.start(plan)
+        try:
+            return _run(folder, plan, scenarios, executor=executor, progress=progress, draw=draw)
+        except Exception as error:
+            # A sweep that failed before any batch finished leaves nothing; Ctrl-C and a dead worker (say the
+            # out-of-memory killer) leave it to --resume, as their messages say.
+            if not isinstance(error, Interrupted | SweepWorkerDied) and not folder.finished(plan):
+                output.clear()
+                if not existed and not any(output.path.iterdir()):
+                    output.path.rmdir()
+            raise
 
 
 def _new_plan(spec: SweepSpec | None, *, executor: Executor, batch_size: int,
