@@ -792,7 +792,7 @@ def test_compiling_time_is_reported_apart_the_longest_of_any_one_process(tmp_pat
                              str(tmp_path / "sweep"), *(f"-p{p}" for p in GRID))
     assert code == 0, err
     timings = json.loads((tmp_path / "sweep" / "timings.json").read_text())
-    assert timings["compile_s"] == pytest.approx(loop.compile_time_s() - before) and timings["compile_s"] >= 0.002
+    assert timings["compile_s"] == pytest.approx(loop.compile_time_s() - before) and timings["compile_s"] > 0.0019  # (float sums)
     assert timings["arm_steps_per_s"] == timings["arm_steps_run"] / (timings["wall_time_s"] - timings["compile_s"])
     assert "ran 2 of 2 batches in" in out and "s of it compiling the loop, once" in out
 
