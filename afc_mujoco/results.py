@@ -68,6 +68,12 @@ def write_atomic(path: Path, write: Any, *, binary: bool = False) -> None:
         raise
 
 
+def arm_steps_per_s(arm_steps: int, wall_time_s: float, compile_s: float | None) -> float | None:
+    """Arm-steps per second of wall time [s], what of it compiled the loop left out (None: no time left)."""
+    simulating_s = wall_time_s - (compile_s or 0.0)
+    return arm_steps / simulating_s if simulating_s > 0 else None
+
+
 def write_json(path: Path, payload: dict[str, Any], *, item_per_line: bool = False) -> None:
     """Write payload as indented JSON; NaN or Infinity anywhere is an error, not output.
 

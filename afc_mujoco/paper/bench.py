@@ -14,7 +14,7 @@ from typing import Any
 from afc_mujoco.controllers import AFCGains, PDGains
 from afc_mujoco.kernel.loop import compile_time_s
 from afc_mujoco.paper.table import DISTURBANCE_CASES, PAPER_DISTURBANCES, Claim, check_claims, paper_mean_error_m
-from afc_mujoco.results import case_record, record_rows, versions, write_json
+from afc_mujoco.results import arm_steps_per_s, case_record, record_rows, versions, write_json
 from afc_mujoco.sim.scenario import Scenario, SimulationSettings
 from afc_mujoco.sim.simulation import ScenarioResult, simulate
 from afc_mujoco.sweep.parameters import scenarios_of
@@ -85,12 +85,11 @@ def write_results(report: RunReport, out: Path, *, claims: bool) -> None:
     if claims:
         payload["paper_claims"] = [{"claim": c.text, "holds": c.holds} for c in report.claims()]
     write_json(out / "results.json", payload)
-    simulating_s = report.wall_time_s - report.compile_s
     write_json(out / "timings.json", {
         "wall_time_s": report.wall_time_s,
         "compile_s": report.compile_s,
         "arm_steps": report.arm_steps,
-        "arm_steps_per_s": report.arm_steps / simulating_s if simulating_s > 0 else None,  # compiling left out
+        "arm_steps_per_s": arm_steps_per_s(report.arm_steps, report.wall_time_s, report.compile_s),
     })
 
 

@@ -15,6 +15,7 @@ from rich.table import Table
 
 from afc_mujoco.cli.paths import folder
 from afc_mujoco.limits import local_workers
+from afc_mujoco.results import arm_steps_per_s
 from afc_mujoco.sweep.executors import DEFAULT_BATCH_SIZE, DaskExecutor, LocalExecutor
 from afc_mujoco.sweep.parameters import SweepError, parameter_table
 from afc_mujoco.sweep.progress import PlainProgress, RichProgress, SweepProgress, rate_text
@@ -99,8 +100,7 @@ def sweep(
     for note in outcome.figure_notes:
         say(note)
     compile_s = outcome.compile_s or 0.0
-    simulating_s = outcome.wall_time_s - compile_s
-    rate = rate_text(outcome.arm_steps_run / simulating_s if simulating_s > 0 else 0.0)
+    rate = rate_text(arm_steps_per_s(outcome.arm_steps_run, outcome.wall_time_s, compile_s) or 0.0)
     plural = "s" if runner.workers != 1 else ""
     compiling = f", about {compile_s:.1f} s of it compiling the loop, once" if compile_s > 0 else ""
     say(f"ran {outcome.batches_run} of {outcome.batches_total} batches in {outcome.wall_time_s:.1f} s wall{compiling} "

@@ -39,7 +39,7 @@ from afc_mujoco.kernel.law import engine
 from afc_mujoco.limits import check_sweep, steps
 from afc_mujoco.outputs import OutputFolder
 from afc_mujoco.paper.bench import paper_record
-from afc_mujoco.results import outcome, versions, write_atomic, write_json
+from afc_mujoco.results import arm_steps_per_s, outcome, versions, write_atomic, write_json
 from afc_mujoco.sim.metrics import TrackingMetrics
 from afc_mujoco.sim.simulation import ScenarioResult
 from afc_mujoco.sweep.executors import DEFAULT_BATCH_SIZE, Batch, Executor, SweepWorkerDied, plan_batches
@@ -469,14 +469,13 @@ def _finish(folder: RunFolder, plan: Plan, scenarios: Sequence[Any], records: di
         folder.mark_incomplete()
     arm_steps = sum(b.arm_steps for b in ran)
     compile_s = _compile_s(executor)
-    simulating_s = wall_time_s - (compile_s or 0.0)
     write_json(out / "timings.json", {
         "wall_time_s": wall_time_s,
         "compile_s": compile_s,
         "batches_run": len(ran),
         "scenarios_run": sum(len(b.indices) for b in ran),
         "arm_steps_run": arm_steps,
-        "arm_steps_per_s": arm_steps / simulating_s if simulating_s > 0 else None,  # compiling left out
+        "arm_steps_per_s": arm_steps_per_s(arm_steps, wall_time_s, compile_s),
         "executor": executor.name,
         "workers": executor.workers,
     })
