@@ -366,10 +366,11 @@ def test_bad_dask_addresses_are_one_line(run_cli, tmp_path, address):
     (["--executor", "local", "--scheduler", "tcp://127.0.0.1:1"],
      "--scheduler is the address of a Dask scheduler: it goes with --executor dask, not local"),
     (["--resume", "--batch-size", "3"], "--batch-size cuts a new sweep into batches: a resumed sweep keeps its plan's"),
+    (["--list-parameters"], "--list-parameters prints the parameters and runs no sweep: give it without a sweep file, -p"),
 ])
 def test_sweep_options_that_contradict_each_other_are_one_line(run_cli, tmp_path, options, message):
     """(An explicit --executor local with --scheduler said the dask extra was missing; --batch-size on a resume
-    was ignored without a word.)"""
+    and -p with --list-parameters were ignored without a word.)"""
     code, _, err = run_cli("sweep", "-p", "afc.c=0.5", *options, "--out", str(tmp_path / "out"))
     assert code == 2 and err.startswith(ERROR + message) and err.count("\n") == 1, err
     assert not (tmp_path / "out").exists()

@@ -68,6 +68,9 @@ def sweep(
     """Run a grid of scenarios in batches on all cores (or a Dask cluster); write results and figures."""
     console = Console(width=110) if not sys.stdout.isatty() else Console()
     if list_parameters:
+        if spec_file is not None or param or arm is not None or resume or heatmap or line:
+            raise SweepError("--list-parameters prints the parameters and runs no sweep: give it without a sweep "
+                             "file, -p, --arm, --resume, --heatmap or --line")
         _print_parameters(console)
         return
     param = [*(param or []), *([] if arm is None else [f"arm={arm}"])]
