@@ -45,6 +45,7 @@ import platform
 import sys
 import tempfile
 import time
+from importlib.metadata import version
 from pathlib import Path
 
 import mujoco
@@ -70,42 +71,6 @@ GOAL_SWEEP_RATIO = 1 / 1.1  # a 1,000 x 10 s sweep within 1.1x of bare stepping 
 SWEEP_PARAMS = ("c=0.45:0.9:10", "disturbance=none,torque,spring,harmonic", "payload_mass_kg=0:0.6:25")
 ARM_C = {"two_link": 0.8, "three_link": 0.25, "puma560": 0.8}  # inside each arm's stable range (README)
 ENGINES = ("numpy", "compiled") if HAVE_NUMBA else ("numpy",)
-
-# Not where this file is imported as a module: the bare ceiling's spawned workers import it as __mp_main__
-# (and sweep_worker.py as throughput), and a bare process imports no numba (its start would count as bare).
-if HAVE_NUMBA and __name__ == "__main__":
-    import numba
-
-    from afc_mujoco.kernel.law import register_laws
-    from afc_mujoco.kernel.mujoco_c import (
-        mj_checkAcc,
-        mj_forwardSkip,
-        mj_kinematics,
-        mj_RungeKutta,
-        mj_step,
-        mj_step1,
-    )
-
-    register_laws()  # numba learns MuJoCo's C functions
-    STAGE_VEL = int(mujoco.mjtStage.mjSTAGE_VEL)
-
-    @numba.njit(cache=True)
-    def _steps(model: int, data: int, n_steps: int) -> None:
-        for _ in range(n_steps):
-            mj_step(model, data)
-
-    @numba.njit(cache=True)
-    def _mujoco_share(model: int, data: int, split: bool, tip: bool, n_steps: int) -> None:
-        for _ in range(n_steps):
-            if split:  # RK4, as the benchmark's scenarios
-                mj_step1(model, data)
-                mj_forwardSkip(model, data, STAGE_VEL, 0)
-                mj_checkAcc(model, data)
-                mj_RungeKutta(model, data, 4)
-            else:
-                mj_step(model, data)
-            if tip:
-                mj_kinematics(model, data)
 
 
 def batch_scenarios(n: int, n_steps: int, arm: Arm, controller: str = "afc") -> list[Scenario]:
@@ -142,21 +107,28 @@ def bare_step_time(run: BatchRun, *, timed: bool = False) -> float:
     return elapsed
 
 
+def share_start(run: BatchRun, controller: str) -> tuple[mujoco.MjModel, mujoco.MjData, tuple[int, int, bool, bool]]:
+    """The batch's bare start (`_bare_start`) and the arguments before n_steps of `mujoco_share` for it."""
+    model, data = _bare_start(run)
+    split = controller == "afc"  # the tip of an arm without the closed form: placed by the next mj_step1
+    tip = closed_form_for(run.arm, run.scenarios[0].followed) is None and not split
+    return model, data, (model._address, data._address, split, tip)
+
+
 def compiled_ceilings(run: BatchRun, controller: str) -> tuple[float, float]:
     """Seconds of bare mj_step from a compiled loop, and of every MuJoCo call the closed loop makes."""
+    from compiled_ceilings import bare_steps, mujoco_share  # here: the bare ceiling's workers import no numba
+
     with timers_off():
         model, data = _bare_start(run)
-        _steps(model._address, data._address, 2)
+        bare_steps(model._address, data._address, 2)
         start = time.perf_counter()
-        _steps(model._address, data._address, run.settings.n_steps)
+        bare_steps(model._address, data._address, run.settings.n_steps)
         bare = time.perf_counter() - start
-        model, data = _bare_start(run)
-        split = controller == "afc"  # the tip of an arm without the closed form: placed by the next mj_step1
-        tip = closed_form_for(run.arm, run.scenarios[0].followed) is None and not split
-        arguments = (model._address, data._address, split, tip)
-        _mujoco_share(*arguments, 2)
+        model, data, arguments = share_start(run, controller)
+        mujoco_share(*arguments, 2)
         start = time.perf_counter()
-        _mujoco_share(*arguments, run.settings.n_steps)
+        mujoco_share(*arguments, run.settings.n_steps)
         share = time.perf_counter() - start
     model.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_LIMIT)
     return bare, share
@@ -308,7 +280,7 @@ def main() -> None:
     result = {
         "what": "closed-loop arm-steps per second, per engine, against bare mj_step of the same batches",
         "machine": f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
-                   f"mujoco {mujoco.__version__}" + (f", numba {numba.__version__}" if HAVE_NUMBA else ""),
+                   f"mujoco {mujoco.__version__}" + (f", numba {version('numba')}" if HAVE_NUMBA else ""),
         "load_average_at_start": list(LOAD_AT_START),
         "package_bytecode_compiled_first": bytecode,
         "repeats": args.repeats,
