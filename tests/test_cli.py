@@ -12,6 +12,7 @@ import pytest
 from afc_mujoco.paper.table import TABLE_1_MEAN_ERROR_M
 
 SHORT = ["--duration", "1.0", "--no-record"]
+ERROR = "afc-mujoco: error: "
 
 
 def test_bench_writes_every_case_with_paper_values(run_cli, tmp_path: Path) -> None:
@@ -196,7 +197,24 @@ def test_sensors_preset_by_option_or_parameter(run_cli, tmp_path: Path) -> None:
                      for n in ("option", "param"))
     assert option == param and option["sensors"]["angle"] == "encoder" and option["actuator"]["current_limit_a"] == 50
     code, _, err = run_cli("run", *SHORT, "--sensors", "lab", "-p", "sensors=ideal", "--out", str(tmp_path / "both"))
-    assert code == 2 and "given twice" in err
+    assert code == 2 and err == f"{ERROR}--sensors and -p sensors=... both set sensors: give one\n"
+
+
+@pytest.mark.parametrize("command", ["run", "bench"])
+def test_settings_by_option_or_parameter(run_cli, tmp_path: Path, command: str) -> None:
+    """-p duration_s / timestep_s / integrator (the sweep's names, which --help points to) as the options do;
+    both ways, one line. (The options' defaults counted as a second value: "parameter 'duration_s' given
+    twice" for a -p given once.)"""
+    ways = {"option": ["--duration", "0.02", "--timestep", "0.002", "--integrator", "euler"],
+            "param": ["-p", "duration_s=0.02", "-p", "timestep_s=0.002", "-p", "integrator=euler"]}
+    for name, args in ways.items():
+        assert run_cli(command, *args, "--no-record", "--out", str(tmp_path / name))[0] == 0
+    option, param = (json.loads((tmp_path / n / "results.json").read_text())["cases"] for n in ways)
+    simulation = option[0]["parameters"]["simulation"]
+    assert option == param and (simulation["timestep_s"], simulation["integrator"]) == (0.002, "euler"), simulation
+    code, _, err = run_cli(command, "--duration", "0.02", "-p", "duration_s=0.02", "--out", str(tmp_path / "both"))
+    assert code == 2 and err == f"{ERROR}--duration and -p duration_s=... both set duration_s: give one\n"
+    assert not (tmp_path / "both").exists()
 
 
 def _exit_now_script(body: str) -> subprocess.CompletedProcess[str]:

@@ -79,9 +79,16 @@ def _main_options(
 Integrator = Enum("Integrator", {name: name for name in INTEGRATORS}, type=str)  # type: ignore[misc]
 
 _SIM = SimulationSettings()
-TimestepOption = Annotated[float, typer.Option("--timestep", help="Simulation and control step [s].")]
-IntegratorOption = Annotated[Integrator, typer.Option("--integrator", help="MuJoCo integrator.")]
-DurationOption = Annotated[float, typer.Option("--duration", help="Simulated time [s].")]
+# Default None, so that -p timestep_s=... (a sweep's name) works too; given both ways, one line (`_settings_params`)
+TimestepOption = Annotated[float | None, typer.Option(
+    "--timestep", help=f"Simulation and control step [s]; the same as -p timestep_s=... [default: {_SIM.timestep_s}]",
+    show_default=False)]
+IntegratorOption = Annotated[Integrator | None, typer.Option(
+    "--integrator", help=f"MuJoCo integrator; the same as -p integrator=... [default: {_SIM.integrator}]",
+    show_default=False)]
+DurationOption = Annotated[float | None, typer.Option(
+    "--duration", help=f"Simulated time [s]; the same as -p duration_s=... [default: {_SIM.duration_s}]",
+    show_default=False)]
 ParamOption = Annotated[list[str] | None, typer.Option(
     "--param", "-p", help="NAME=VALUE, repeatable: a parameter of a controller or disturbance, e.g. afc.c=0.9, "
     "pd.kd=5, torque.torque_nm=5;2 (names: afc-mujoco sweep --list-parameters).", show_default=False)]
@@ -105,11 +112,20 @@ SensorsOption = Annotated[str | None, typer.Option(
     "settings.", show_default=False)]
 
 
-def _settings_params(timestep: float, integrator: Integrator, duration: float, sensors: str | None,
-                     arm: str | None) -> list[str]:
-    preset = [] if sensors is None else [f"sensors={sensors}"]
-    chosen = [] if arm is None else [f"arm={arm}"]
-    return [f"timestep_s={timestep!r}", f"integrator={integrator.value}", f"duration_s={duration!r}", *preset, *chosen]
+def _settings_params(params: list[str] | None, timestep: float | None, integrator: Integrator | None,
+                     duration: float | None, sensors: str | None, arm: str | None) -> list[str]:
+    """The -p options and, as -p options too, the settings given as options of their own (one line if a
+    parameter is given both ways)."""
+    options = {"timestep_s": ("--timestep", timestep), "integrator": ("--integrator", integrator and integrator.value),
+               "duration_s": ("--duration", duration), "sensors": ("--sensors", sensors), "arm": ("--arm", arm)}
+    given = [*(params or [])]
+    for text in given:
+        name = text.partition("=")[0].strip()
+        option, value = options.get(ALIASES.get(name, name), ("", None))
+        if value is not None:
+            raise SweepError(f"{option} and -p {name}=... both set {ALIASES.get(name, name)}: give one")
+    return [*given, *(f"{name}={value!r}" if isinstance(value, float) else f"{name}={value}"
+                      for name, (_, value) in options.items() if value is not None)]
 
 
 def _simulate_and_write(scenarios: list[Scenario], out: Path, command: str, *, record: bool,
@@ -172,9 +188,9 @@ def bench(
     param: ParamOption = None,
     arm: ArmOption = None,
     sensors: SensorsOption = None,
-    timestep: TimestepOption = _SIM.timestep_s,
-    integrator: IntegratorOption = Integrator(_SIM.integrator),  # type: ignore[call-arg]
-    duration: DurationOption = _SIM.duration_s,
+    timestep: TimestepOption = None,
+    integrator: IntegratorOption = None,
+    duration: DurationOption = None,
     out: OutOption = Path("results"),
     check: CheckOption = False,
     record: RecordOption = True,
@@ -183,8 +199,8 @@ def bench(
     """Run every controller under every disturbance case as one batch (default: the paper's eight cases).
 
     The paper's claims are judged (and --check applies) on the paper's arm only."""
-    scenarios = field_scenarios(controllers, disturbances, [*(param or []), *_settings_params(
-        timestep, integrator, duration, sensors, arm)])
+    scenarios = field_scenarios(controllers, disturbances,
+                                _settings_params(param, timestep, integrator, duration, sensors, arm))
     check_run(scenarios, record=record, out=out)
     claims = all(s.arm == default_arm() for s in scenarios)
     with OutputFolder.open(out) as folder:
@@ -209,9 +225,9 @@ def run(
     param: ParamOption = None,
     arm: ArmOption = None,
     sensors: SensorsOption = None,
-    timestep: TimestepOption = _SIM.timestep_s,
-    integrator: IntegratorOption = Integrator(_SIM.integrator),  # type: ignore[call-arg]
-    duration: DurationOption = _SIM.duration_s,
+    timestep: TimestepOption = None,
+    integrator: IntegratorOption = None,
+    duration: DurationOption = None,
     out: OutOption = Path("results"),
     record: RecordOption = True,
     overwrite: OverwriteOption = False,
@@ -221,8 +237,7 @@ def run(
     case = "+".join(kinds) or "none"
     if len(disturbance or []) > len(kinds) and kinds:
         raise SweepError("--disturbance none cannot be combined with other disturbances")
-    scenarios = field_scenarios(controller, case, [*(param or []), *_settings_params(timestep, integrator, duration,
-                                                                                     sensors, arm)])
+    scenarios = field_scenarios(controller, case, _settings_params(param, timestep, integrator, duration, sensors, arm))
     if len(scenarios) != 1:
         raise SweepError(f"run takes one value per parameter, which gives {len(scenarios)} scenarios: use sweep")
     (scenario,) = scenarios
@@ -276,7 +291,7 @@ def critical_c_command(
     param: Annotated[list[str] | None, typer.Option(
         "--param", "-p", help="NAME=VALUE, repeatable, one of what the linearised loop models: "
         f"{', '.join(CRITICAL_C_PARAMETERS)}; e.g. afc.kc=0.8, sensors.delay_periods=2.", show_default=False)] = None,
-    timestep: TimestepOption = _SIM.timestep_s,
+    timestep: TimestepOption = None,
     samples: Annotated[int, typer.Option("--samples", min=4, max=10_000,
                                          help="Poses along one revolution of the arm's circle.")] = 120,
 ) -> None:
@@ -287,8 +302,7 @@ def critical_c_command(
         if "=" in text and ALIASES.get(name, name) not in CRITICAL_C_PARAMETERS:
             raise SweepError(f"--param: '{name}' is not part of the linearised loop critical-c analyses (it models "
                              f"{', '.join(CRITICAL_C_PARAMETERS)}; c is what it finds)")
-    (scenario,) = field_scenarios("afc", "none", [*(param or []), f"timestep_s={timestep!r}",
-                                                  *([] if arm is None else [f"arm={arm}"])])
+    (scenario,) = field_scenarios("afc", "none", _settings_params(param, timestep, None, None, None, arm))
     gains = scenario.controller
     assert isinstance(gains, AFCGains)
     try:
