@@ -5,6 +5,7 @@ checks the pair, the shape of results.json, and replaces the figures of an earli
 from __future__ import annotations
 
 import json
+import shlex
 import shutil
 import subprocess
 import sys
@@ -202,3 +203,12 @@ def test_a_record_with_a_wrong_type_is_refused(run_cli, tmp_path):
     (out / "results.json").write_text(json.dumps(data))
     code, _, err = run_cli("report", str(out))
     assert "case 0 is not a case record" in _one_line_error(code, err)
+
+
+def test_the_command_to_open_a_recording_pastes_whole_into_a_shell(run_cli, tmp_path):
+    """(An --out with a space was printed bare in `afc-mujoco view ...`: pasted, the shell split it.)"""
+    out = tmp_path / "my run ü"
+    code, said, _ = run_cli(*RUN, "--out", str(out))
+    assert code == 0 and (out / "recording.rrd").exists()
+    command = said.split("open it with `")[1].split("`")[0]
+    assert shlex.split(command) == ["afc-mujoco", "view", str(out)], said

@@ -7,6 +7,7 @@ import csv
 import json
 import multiprocessing
 import os
+import shlex
 import signal
 import subprocess
 import sys
@@ -541,6 +542,17 @@ class InterruptAfter:
                 raise KeyboardInterrupt
             on_result(batch, run_batch(batch))
             self.ran.append(batch.batch_id)
+
+
+def test_the_command_to_finish_an_interrupted_sweep_pastes_whole_into_a_shell(tmp_path):
+    """(An --out with a space was printed bare: pasted, the shell split it and the sweep read 'ü' as its file.)"""
+    out = tmp_path / "my sweep ü"
+    with pytest.raises(SweepInterrupted) as stop:
+        run_sweep(build_spec(params=GRID), out, executor=InterruptAfter(1), batch_size=3, draw=False)
+    said = str(stop.value).split("finish with: ")[1]
+    written = (out / "INCOMPLETE").read_text().split("Finish it with:  ")[1].strip()
+    for command in (said, written):
+        assert shlex.split(command) == ["afc-mujoco", "sweep", "--resume", "--out", str(out)], command
 
 
 def test_interrupt_keeps_finished_batches_and_resume_finishes_only_the_rest(tmp_path):

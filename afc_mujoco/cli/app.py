@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shlex
 import subprocess
 import sys
 import time
@@ -142,7 +143,7 @@ def _simulate_and_write(scenarios: list[Scenario], out: Path, command: str, *, r
         path = recording.finish(report.results, paper_record)
         waited = time.perf_counter() - finishing
         write_results(report, out, claims=claims)  # while the recording process exits
-    console.print(f"wrote {path} ({waited:.2f} s after the simulation); open it with `afc-mujoco view {out}`")
+    console.print(f"wrote {path} ({waited:.2f} s after the simulation); open it with `afc-mujoco view {shlex.quote(str(out))}`")
     return report
 
 

@@ -28,6 +28,7 @@ import dataclasses
 import functools
 import io
 import json
+import shlex
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -138,6 +139,11 @@ def _points(stored: list[dict[str, Any]]) -> list[Point]:
     return [dict(point) for point in stored]
 
 
+def resume_command(out: Path) -> str:
+    """The command that finishes the sweep in out, quoted for a POSIX shell (a path with spaces pastes whole)."""
+    return f"afc-mujoco sweep --resume --out {shlex.quote(str(out))}"
+
+
 class RunFolder:
     """The files of one sweep in its output folder (see the module docstring)."""
 
@@ -168,7 +174,7 @@ class RunFolder:
 
     def mark_incomplete(self) -> None:
         text = ("This sweep is not finished: results.csv and results.json hold only the finished scenarios.\n"
-                f"Finish it with:  afc-mujoco sweep --resume --out {self.path}\n")
+                f"Finish it with:  {resume_command(self.path)}\n")
         write_atomic(self.marker, lambda file: file.write(text))
 
     def batch_file(self, batch_id: int) -> Path:
@@ -281,7 +287,7 @@ class SweepInterrupted(Interrupted):
 
     def __init__(self, outcome: SweepOutcome) -> None:
         super().__init__(f"interrupted: {outcome.scenarios_done} of {outcome.scenarios_total} scenarios are in "
-                         f"'{outcome.out}'; finish with: afc-mujoco sweep --resume --out {outcome.out}")
+                         f"'{outcome.out}'; finish with: {resume_command(outcome.out)}")
         self.outcome = outcome
 
 
