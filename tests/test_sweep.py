@@ -544,6 +544,23 @@ class InterruptAfter:
             self.ran.append(batch.batch_id)
 
 
+def test_resuming_a_complete_sweep_runs_nothing_and_rewrites_nothing(tmp_path, run_cli):
+    """(It rewrote timings.json with 0 arm-steps/s, losing the real timing, and drew figures the sweep had been
+    told not to draw.) Figures asked for on the resume are drawn: the way to new figures of a finished sweep."""
+    out = tmp_path / "done"
+    assert run_cli("sweep", *(a for p in GRID for a in ("-p", p)), "--workers", "1", "--no-figures",
+                   "--out", str(out))[0] == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+    code, said, _ = run_cli("sweep", "--resume", "--out", str(out))
+    assert code == 0 and said.startswith(f"'{out}' holds a complete sweep (12 scenarios, ") and "nothing to run" in said
+    assert {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()} == before and not (out / "figures").exists()
+    pytest.importorskip("matplotlib")
+    outcome = run_sweep(None, out, executor=LocalExecutor(1), resume=True, figures=build_spec(lines=["afc.c"]).figures)
+    assert outcome.already_complete and outcome.batches_run == 0 and outcome.scenarios_done == 12
+    assert [p.name for p in outcome.figures] == ["line_afc.c.png"] and (out / "figures" / "line_afc.c.png").exists()
+    assert (out / "timings.json").read_bytes() == before["timings.json"]
+
+
 def test_the_command_to_finish_an_interrupted_sweep_pastes_whole_into_a_shell(tmp_path):
     """(An --out with a space was printed bare: pasted, the shell split it and the sweep read 'ü' as its file.)"""
     out = tmp_path / "my sweep ü"

@@ -96,12 +96,17 @@ def sweep(
     unstable = outcome.scenarios_done - outcome.scenarios_stable
     say = lambda text: console.print(text, soft_wrap=True, highlight=False, markup=False)  # noqa: E731
     total = outcome.scenarios_total
-    say(f"wrote {outcome.out / 'results.csv'} and results.json: {total} scenario{'s' if total != 1 else ''}, "
-        f"{outcome.scenarios_stable} stable, {unstable} unstable")
+    counts = f"{total} scenario{'s' if total != 1 else ''}, {outcome.scenarios_stable} stable, {unstable} unstable"
+    if outcome.already_complete:
+        say(f"'{outcome.out}' holds a complete sweep ({counts}): nothing to run, its results and timings kept")
+    else:
+        say(f"wrote {outcome.out / 'results.csv'} and results.json: {counts}")
     for path in outcome.figures:
         say(f"wrote {path}")
     for note in outcome.figure_notes:
         say(note)
+    if outcome.already_complete:
+        return
     compile_s = outcome.compile_s or 0.0
     rate = rate_text(arm_steps_per_s(outcome.arm_steps_run, outcome.wall_time_s, compile_s) or 0.0)
     plural = "s" if runner.workers != 1 else ""

@@ -59,6 +59,7 @@ from afc_mujoco.sweep.spec import FigureSpec, SweepSpec, fingerprint
 PLAN_FORMAT = "afc-mujoco sweep plan v1"
 RESULTS_FORMAT = "afc-mujoco sweep results v1"
 METRICS = ("stable", "diverged_at_s", "mean_error_m", "rms_error_m", "max_error_m")
+RESULTS_FILES = ("results.csv", "results.json")
 
 
 # --- the plan and the folder --------------------------------------------------------------------
@@ -188,6 +189,11 @@ class RunFolder:
             "results": records,
         }, item_per_line=True)
 
+    def complete(self, plan: Plan) -> bool:
+        """Whether the sweep ran to its end: every batch on disk, both results files written, no marker."""
+        return (not self.marker.exists() and all((self.path / name).is_file() for name in RESULTS_FILES)
+                and len(self.finished(plan)) == len(plan.batches))
+
     def finished(self, plan: Plan) -> dict[int, list[dict[str, Any]]]:
         """Records of the batches already on disk that belong to this plan (others are ignored)."""
         done: dict[int, list[dict[str, Any]]] = {}
@@ -280,6 +286,7 @@ class SweepOutcome:
     compile_s: float | None = None  # of wall_time_s, about, compiling the loop (`Executor`); None: not said
     figures: tuple[Path, ...] = ()
     figure_notes: tuple[str, ...] = ()  # what the figures leave out, or why there are none
+    already_complete: bool = False  # resumed with nothing left to run: no file but the figures asked for rewritten
 
 
 class SweepInterrupted(Interrupted):
@@ -326,6 +333,8 @@ def run_sweep(
         folder = RunFolder(output.path)
         if planned is None:
             plan, scenarios = _resumed(output, folder, spec, workers=executor.workers, figures=wanted, draw=draw)
+            if folder.complete(plan):
+                return _already_complete(folder, plan, draw=draw and wanted is not None)
             return _run(folder, plan, scenarios, executor=executor, progress=progress, draw=draw)
         plan, scenarios = planned
         hint = ("add --resume to finish it, or --overwrite to replace it" if output.holds_sweep()
@@ -452,6 +461,27 @@ def _compile_s(executor: Executor) -> float | None:
     return float(said) if isinstance(said, int | float) and not isinstance(said, bool) else None
 
 
+def _draw(out: Path, plan: Plan) -> tuple[tuple[Path, ...], tuple[str, ...]]:
+    """The plan's figures of the complete results in out: their paths, and what they leave out or why none."""
+    from afc_mujoco.sweep.figures import FigureError, draw_sweep_figures
+
+    try:
+        drawn = draw_sweep_figures(out / "results.json", plan.figures, out / "figures")
+    except FigureError as error:
+        return (), (f"no figures: {error}",)
+    return tuple(drawn.paths), tuple(drawn.notes)
+
+
+def _already_complete(folder: RunFolder, plan: Plan, *, draw: bool) -> SweepOutcome:
+    """A resumed sweep with nothing left to run: its results and timings stay as they are; draw: the figures."""
+    records = [record for batch in folder.finished(plan).values() for record in batch]
+    figure_paths, notes = _draw(folder.path, plan) if draw else ((), ())
+    return SweepOutcome(
+        out=folder.path, complete=True, scenarios_total=len(plan.points), scenarios_done=len(records),
+        scenarios_stable=sum(1 for r in records if r["stable"]), batches_total=len(plan.batches), batches_run=0,
+        arm_steps_run=0, wall_time_s=0.0, figures=figure_paths, figure_notes=notes, already_complete=True)
+
+
 def _finish(folder: RunFolder, plan: Plan, scenarios: Sequence[Any], records: dict[int, dict[str, Any]],
             ran: list[Batch], batches_total: int, wall_time_s: float, executor: Executor, *,
             draw: bool) -> SweepOutcome:
@@ -464,13 +494,7 @@ def _finish(folder: RunFolder, plan: Plan, scenarios: Sequence[Any], records: di
     if complete:
         folder.marker.unlink(missing_ok=True)
         if draw:
-            from afc_mujoco.sweep.figures import FigureError, draw_sweep_figures
-
-            try:
-                drawn = draw_sweep_figures(out / "results.json", plan.figures, out / "figures")
-                figure_paths, notes = tuple(drawn.paths), tuple(drawn.notes)
-            except FigureError as error:
-                notes = (f"no figures: {error}",)
+            figure_paths, notes = _draw(out, plan)
     else:
         folder.mark_incomplete()
     arm_steps = sum(b.arm_steps for b in ran)
