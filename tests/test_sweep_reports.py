@@ -52,7 +52,11 @@ def test_the_progress_bar_of_a_resumed_sweep_starts_where_it_stopped(tmp_path):
     bar.start(arm_steps=3600, arm_steps_done=1800, scenarios=12, scenarios_done=6, batches=4, batches_done=2,
               executor="local", workers=1)
     (task,) = bar.progress.tasks
-    assert (task.completed, task.total, task.fields["scenarios"]) == (1800, 3600, "6/12")
+    assert (task.completed, task.total, task.fields["scenarios"], task.fields["percent"]) == (1800, 3600, "6/12", 50)
+    bar.advance(1790)
+    assert task.fields["percent"] == 99  # rounded down: 100 % is the end
+    bar.advance(10)
+    assert task.fields["percent"] == 100
     bar.close()
 
 
@@ -140,3 +144,17 @@ def test_the_eta_and_the_rate_leave_out_what_came_before_the_first_steps(monkeyp
                                                "sweep: 2/4 batches, 2/4 scenarios, 50 %, 61 s elapsed, ETA 2 s"]
     assert (rate_text(1.234e6), rate_text(4.1e3), rate_text(950.0)) == (
         "1.23 M arm-steps/s", "4.1 k arm-steps/s", "950 arm-steps/s")
+
+
+def test_plain_progress_says_100_percent_only_at_the_end():
+    """(A batch still running at 99.6 % of the arm-steps showed '7/8 batches, ..., 100 %'.)"""
+    log = io.StringIO()
+    plain = PlainProgress(log, every_s=1e9)
+    plain.start(arm_steps=1000, arm_steps_done=0, scenarios=8, scenarios_done=0, batches=8, batches_done=0,
+                executor="local", workers=2)
+    plain.advance(996)
+    plain.batch_done(7)
+    plain.advance(4)
+    plain.batch_done(1)
+    lines = log.getvalue().splitlines()[1:]
+    assert lines[0].startswith("sweep: 1/8 batches, 7/8 scenarios, 99 %, ") and ", 100 %, " in lines[1], lines

@@ -110,11 +110,12 @@ class PlainProgress:
     def _status(self) -> None:
         self.last = now = time.perf_counter()
         elapsed = now - self.started
-        fraction = min(self.steps / self.total, 1.0)
+        percent = min(100 * self.steps // self.total, 100)  # of the arm-steps, running batches' too; rounded
+        # down, so that 100 % is the end (7/8 batches at 99.6 % said 100 %)
         left = self.total - self.steps
         eta = f", ETA {left / self.per_s:.0f} s" if self.per_s and left > 0 else ""
         self._print(f"sweep: {self.batches_done}/{self.batches} batches, {self.scenarios_done}/{self.scenarios} "
-                    f"scenarios, {100 * fraction:.0f} %, {elapsed:.0f} s elapsed{eta}")
+                    f"scenarios, {percent} %, {elapsed:.0f} s elapsed{eta}")
 
     def _print(self, text: str) -> None:
         print(text, file=self.stream, flush=True)
@@ -136,38 +137,42 @@ class RichProgress:
         from rich.progress import (
             BarColumn,
             Progress,
-            TaskProgressColumn,
             TextColumn,
             TimeElapsedColumn,
             TimeRemainingColumn,
         )
 
         self.console = self.console or Console(stderr=True)
-        self.steps = 0
+        self.steps, self.done, self.total = 0, arm_steps_done, max(arm_steps, 1)
         self.rate = _Rate()
         self.scenarios, self.scenarios_done = scenarios, scenarios_done
         self.console.print(start_line(arm_steps=arm_steps, arm_steps_done=arm_steps_done, scenarios=scenarios,
                                       scenarios_done=scenarios_done, batches=batches, batches_done=batches_done,
                                       executor=executor, workers=workers), markup=False, highlight=False)
         self.progress = Progress(
-            TextColumn("[bold]sweep"), BarColumn(), TaskProgressColumn(),
+            TextColumn("[bold]sweep"), BarColumn(), TextColumn("[progress.percentage]{task.fields[percent]:>3d}%"),
             TextColumn("{task.fields[scenarios]} scenarios"), TextColumn("{task.fields[rate]}"),
             TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(), console=self.console,
         )
         self.progress.start()
-        self.task = self.progress.add_task("sweep", total=max(arm_steps, 1), completed=arm_steps_done,
-                                           scenarios=self._done(), rate="")
+        self.task = self.progress.add_task("sweep", total=self.total, completed=arm_steps_done,
+                                           scenarios=self._done(), rate="", percent=self._percent())
+
+    def _percent(self) -> int:
+        """Of the arm-steps, rounded down: 100 % is the end (as PlainProgress)."""
+        return min(100 * self.done // self.total, 100)
 
     def _done(self) -> str:
         return f"{self.scenarios_done}/{self.scenarios}"
 
     def advance(self, arm_steps: int) -> None:
         self.steps += arm_steps
+        self.done += arm_steps
         per_s = self.rate.per_s(self.steps)
         if per_s is None:
-            self.progress.update(self.task, advance=arm_steps)
+            self.progress.update(self.task, advance=arm_steps, percent=self._percent())
         else:
-            self.progress.update(self.task, advance=arm_steps, rate=rate_text(per_s))
+            self.progress.update(self.task, advance=arm_steps, rate=rate_text(per_s), percent=self._percent())
 
     def batch_done(self, scenarios: int) -> None:
         self.scenarios_done += scenarios
