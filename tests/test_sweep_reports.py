@@ -70,6 +70,17 @@ def test_default_figures_show_every_swept_controller():
     assert figures == FigureSpec(heatmaps=(("timestep_s", "afc.c"), ("timestep_s", "tdc.c")), lines=("timestep_s",))
 
 
+def test_default_figures_pair_only_parameters_that_apply_together():
+    """(Two grids, AFC over afc.c and PD over pd.kp, drew no default figure but the note "no heatmap_afc.c_pd.kp.png:
+    heat map: no scenario has both 'afc.c' and 'pd.kp'", which nobody had asked for.)"""
+    rows = [*({"controller": "afc", "afc.c": c, "pd.kp": None} for c in (0.5, 0.8)),
+            *({"controller": "pd", "afc.c": None, "pd.kp": k} for k in (500, 750))]
+    assert default_figures(rows, ["controller", "afc.c", "pd.kp"]) == FigureSpec(lines=("afc.c", "pd.kp"))
+    rows = [{**row, "payload_mass_kg": m} for row in rows for m in (0.1, 0.4)]
+    assert default_figures(rows, ["controller", "payload_mass_kg", "afc.c", "pd.kp"]) == FigureSpec(
+        heatmaps=(("payload_mass_kg", "afc.c"), ("payload_mass_kg", "pd.kp")))
+
+
 def test_what_a_figure_leaves_out_is_said_with_the_figure_that_would_show_it():
     assert left_out(ROWS, ("afc.c", "timestep_s")) == ("2 scenarios of tdc (afc.c does not apply to them; see tdc.c); "
                                                        "2 scenarios of pd (afc.c does not apply to them)")

@@ -12,8 +12,8 @@ whose scenarios have no c. What it leaves out is said in the figure's title and 
 `draw_sweep_figures` returns (printed by the command), with the figure that would show it when
 there is one (`tdc.c` for TDC's c).
 
-With no figure asked for, a sweep draws a heat map of its first two numeric swept parameters
-(or a line plot of its only one), then one more for each swept controller that figure leaves
+With no figure asked for, a sweep draws a heat map of its first two numeric swept parameters that
+some scenario has both of (or a line plot of the first), then one more for each swept controller that figure leaves
 out, over the numeric swept parameters that apply to that controller. Needs matplotlib, the
 optional extra `plot`.
 """
@@ -70,10 +70,12 @@ class SweepFigures:
     notes: list[str]
 
 
-def _figure_of(names: Sequence[str]) -> FigureSpec:
-    """A heat map of the first two names, a line plot of the only one, or nothing."""
-    if len(names) >= 2:
-        return FigureSpec(heatmaps=((names[0], names[1]),))
+def _figure_of(rows: Sequence[dict[str, Any]], names: Sequence[str]) -> FigureSpec:
+    """A heat map of the first two names that some row has both of, else a line plot of the first, or nothing."""
+    for i, x in enumerate(names):
+        for y in names[i + 1:]:
+            if _shows(rows, (x, y)):
+                return FigureSpec(heatmaps=((x, y),))
     return FigureSpec(lines=(names[0],)) if names else FigureSpec()
 
 
@@ -91,15 +93,16 @@ def _controllers(rows: Sequence[dict[str, Any]]) -> list[str]:
 
 
 def default_figures(rows: Sequence[dict[str, Any]], swept: Sequence[str]) -> FigureSpec:
-    """The first two numeric swept parameters' figure, then one per controller that it leaves out."""
+    """The figure of the first two numeric swept parameters that apply together, then one per controller that
+    it leaves out."""
     numeric = [name for name in swept if parameters()[name].numeric]
-    chosen = _axes(_figure_of(numeric))
+    chosen = _axes(_figure_of(rows, numeric))
     for controller in _controllers(rows):
         own = [r for r in rows if str(r.get("controller")) == controller]
         if any(_shows(own, axes) for axes in chosen):
             continue
         applying = [n for n in numeric if any(r.get(n) is not None for r in own)]
-        extra = _axes(_figure_of(applying))
+        extra = _axes(_figure_of(own, applying))
         chosen += [axes for axes in extra if axes not in chosen]
     return FigureSpec(heatmaps=tuple(a for a in chosen if len(a) == 2),  # type: ignore[misc]
                       lines=tuple(a[0] for a in chosen if len(a) == 1))
