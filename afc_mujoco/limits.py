@@ -94,7 +94,7 @@ def _groups(scenarios: Sequence[Scenario]) -> dict[SimulationSettings, int]:
 def _refuse_memory(needed: float, what: str, advice: str) -> None:
     limit = memory_limit_bytes()
     if not needed <= limit:  # NaN and inf are refused too
-        need = f"about {size_text(needed)} of memory" if math.isfinite(needed) else "more memory than can be counted"
+        need = f"about {size_text(needed)} of memory" if math.isfinite(needed) else "more memory than any machine has"
         raise LimitError(f"{what} needs {need}, more than the {size_text(limit)} "
                          f"this machine allows ({MEMORY_FRACTION:.0%} of its {size_text(physical_memory_bytes())}): "
                          f"{advice}")
@@ -167,4 +167,6 @@ def _steps_text(scenarios: Sequence[Scenario]) -> str:
 
 
 def _steps_of(settings: SimulationSettings) -> str:
-    return f"{steps(settings):.3g} steps ({settings.duration_s:g} s at {settings.timestep_s:g} s)"
+    count = steps(settings)
+    counted = f"{count:.3g} steps" if math.isfinite(count) else "more steps than a float counts"
+    return f"{counted} ({settings.duration_s:g} s at {settings.timestep_s:g} s)"

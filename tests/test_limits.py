@@ -23,8 +23,9 @@ def _refused(run_cli, *args: str) -> str:
 
 
 @pytest.mark.parametrize(("args", "size"), [
-    (["run", "--duration", "1e300", "--timestep", "1e-300"], "inf steps (1e+300 s at 1e-300 s)"),
-    (["run", "--timestep", "1e-320", "--duration", "0.01"], "inf steps"),
+    (["run", "--duration", "1e300", "--timestep", "1e-300"], "more steps than a float counts (1e+300 s at 1e-300 s) "
+     "needs more memory than any machine has"),  # ("inf steps", "than can be counted" before)
+    (["run", "--timestep", "1e-320", "--duration", "0.01"], "more steps than a float counts"),
     (["run", "--duration", "1e15", "--no-record"], "1e+18 steps (1e+15 s at 0.001 s)"),
     (["bench", "--duration", "1e5"], "1e+08 steps (100000 s at 0.001 s) needs about"),
     (["sweep", "-p", "duration_s=1e9"], "1e+12 steps (1e+09 s at 0.001 s) needs about 256.0 TB"),

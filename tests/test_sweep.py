@@ -118,6 +118,8 @@ def test_old_names_are_aliases_of_the_new_ones(tmp_path):
     ("afc.c", "--param needs NAME=VALUES (e.g. afc.c=0.2:1.6:8), got 'afc.c'"),
     ("afc.c=0.1:2", "parameter 'afc.c': bad range '0.1:2' (write start:stop:count, e.g. 0.2:1.6:8)"),
     ("afc.c=1:2:0", "parameter 'afc.c': range '1:2:0' needs a whole count from 1 to 100000, got 0"),
+    ("afc.c=1:2:1000001", "parameter 'afc.c': range '1:2:1000001' needs a whole count from 1 to 100000, got 1000001"),  # (1e+06)
+    ("afc.c=1:2:2.5", "parameter 'afc.c': range '1:2:2.5' needs a whole count from 1 to 100000, got 2.5"),
     ("afc.c=-1", "parameter 'afc.c': -1.0 is not allowed: afc.c must be a positive finite number, got -1.0"),
     ("afc.c=abc", "parameter 'afc.c': 'abc' is not a number"),
     ("afc.c=nan", "parameter 'afc.c': 'nan' is not a finite number"),

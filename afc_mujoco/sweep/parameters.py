@@ -261,7 +261,7 @@ def _round(value: float) -> float:
 def _range(name: str, start: float, stop: float, count: float, spacing: str, text: str) -> list[float]:
     if not (float(count).is_integer() and 1 <= count <= MAX_RANGE_COUNT):
         raise SweepError(f"parameter '{name}': range '{text}' needs a whole count from 1 to {MAX_RANGE_COUNT}, "
-                         f"got {count:g}")
+                         f"got {int(count) if float(count).is_integer() else count}")
     if spacing == "log":
         if not (start > 0 and stop > 0):
             raise SweepError(f"parameter '{name}': log range '{text}' needs start and stop > 0")
