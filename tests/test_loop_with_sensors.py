@@ -56,7 +56,16 @@ def test_critical_c_on_the_command_line_models_the_sensors_delay_and_filters(run
     code, out, _ = run_cli("critical-c", "-p", "sensors=lab")
     text = out.replace("\n", " ")
     assert code == 0 and "stable for c < 0.220" in text  # README, 'Does AFC survive real sensors?'
+    assert run_cli("critical-c", "--sensors", "lab")[1] == out  # as run and bench take it (it was "No such option")
     assert "left out of the linearised loop (not linear): sensors.angle=encoder" in text and "actuator.kt_error=-0.1" in text
+
+
+def test_critical_c_with_no_stable_c_says_so(run_cli) -> None:
+    """(With 4 periods of delay it said "stable for c < 0.001", the bisection's resolution, where the README's table and
+    full runs say no c > 0 is stable: a range a user would pick c from, and diverge.) On one line, also in a pipe."""
+    code, out, err = run_cli("critical-c", "-p", "sensors.delay_periods=4", "--samples", "24")
+    assert code == 0 and "delay of 4 periods is stable for no c above 0.001 by the linearised loop" in out, out + err
+    assert len(out.splitlines()) == 1
 
 
 @pytest.mark.parametrize("given", ["afc.c=0.5", "c=0.5", "controller=pd", "pd.kd=5", "actuator.current_lag_s=0.001",

@@ -40,7 +40,7 @@ from afc_mujoco.paper.table import DISTURBANCE_CASES
 from afc_mujoco.recording import RECORDING_FILE, StreamedRecording, viewer_command
 from afc_mujoco.recording.figures import write_report
 from afc_mujoco.sensors.settings import PRESETS, ActuatorSettings, SensorSettings
-from afc_mujoco.sim.analysis import LoopSensors, coupling_eigenvalues, critical_c, path_inertia
+from afc_mujoco.sim.analysis import CRITICAL_C_SEARCHED, LoopSensors, coupling_eigenvalues, critical_c, path_inertia
 from afc_mujoco.sim.scenario import INTEGRATORS, Scenario, SimulationSettings
 from afc_mujoco.sim.simulation import simulate
 from afc_mujoco.sweep.cli import sweep as sweep_command
@@ -289,6 +289,7 @@ CRITICAL_C_PARAMETERS = (
 @app.command("critical-c")
 def critical_c_command(
     arm: ArmOption = None,
+    sensors: SensorsOption = None,
     param: Annotated[list[str] | None, typer.Option(
         "--param", "-p", help="NAME=VALUE, repeatable, one of what the linearised loop models: "
         f"{', '.join(CRITICAL_C_PARAMETERS)}; e.g. afc.kc=0.8, sensors.delay_periods=2.", show_default=False)] = None,
@@ -303,23 +304,29 @@ def critical_c_command(
         if "=" in text and ALIASES.get(name, name) not in CRITICAL_C_PARAMETERS:
             raise SweepError(f"--param: '{name}' is not part of the linearised loop critical-c analyses (it models "
                              f"{', '.join(CRITICAL_C_PARAMETERS)}; c is what it finds)")
-    (scenario,) = field_scenarios("afc", "none", _settings_params(param, timestep, None, None, None, arm))
+    (scenario,) = field_scenarios("afc", "none", _settings_params(param, timestep, None, None, sensors, arm))
     gains = scenario.controller
     assert isinstance(gains, AFCGains)
     try:
-        sensors = LoopSensors.of(scenario.sensors)
+        loop_sensors = LoopSensors.of(scenario.sensors)
     except ValueError as error:
         raise SweepError(f"critical-c: {error}; choose another sensors preset or sensors.velocity/acceleration") from None
     inertias = path_inertia(scenario.path if isinstance(scenario.path, CirclePath) else None, arm=scenario.arm,
                             payload_mass_kg=scenario.payload_mass_kg, samples=samples)
     bound = float((2.0 / coupling_eigenvalues(inertias)[:, -1]).min())
-    c_star = critical_c(inertias, gains, scenario.simulation.control_period_s, tolerance=1e-3,
-                        sensors=None if sensors == LoopSensors() else sensors)
-    chain = "" if sensors == LoopSensors() else f" with the sensors' {_loop_sensors_text(sensors)}"
+    tolerance = 1e-3
+    c_star = critical_c(inertias, gains, scenario.simulation.control_period_s, tolerance=tolerance,
+                        sensors=None if loop_sensors == LoopSensors() else loop_sensors)
+    chain = "" if loop_sensors == LoopSensors() else f" with the sensors' {_loop_sensors_text(loop_sensors)}"
+    if c_star <= tolerance:  # unstable down to the bisection's resolution: no c worth the name
+        stable = f"is stable for no c above {tolerance:g}"
+    elif c_star >= CRITICAL_C_SEARCHED:
+        stable = f"is stable for every c the search tries, up to {CRITICAL_C_SEARCHED:g}"
+    else:
+        stable = f"is stable for c < {c_star:.3f}"
     console.print(f"{scenario.arm.name}: AFC (Kp = {gains.kp:g} s^-2, Kd = {gains.kd:g} s^-1, Kc = {gains.kc:g}, "
-                  f"h = {scenario.simulation.control_period_s:g} s){chain} is stable for c < {c_star:.3f} by the "
-                  f"linearised loop over {samples} poses; one-step-delay bound {bound:.3f}", markup=False,
-                  highlight=False)
+                  f"h = {scenario.simulation.control_period_s:g} s){chain} {stable} by the linearised loop over "
+                  f"{samples} poses; one-step-delay bound {bound:.3f}", markup=False, highlight=False, soft_wrap=True)
     left_out = _left_out_of_the_loop(scenario)
     if left_out:
         console.print(f"left out of the linearised loop (not linear): {left_out}", markup=False, highlight=False)

@@ -155,18 +155,22 @@ def spectral_radius(h: np.ndarray, gains: AFCGains, timestep_s: float, sensors: 
     return float(np.max(np.abs(np.linalg.eigvals(loop))))
 
 
+CRITICAL_C_SEARCHED = 4.0  # the largest c critical_c tries [-]
+
+
 def critical_c(inertias: np.ndarray, gains: AFCGains, timestep_s: float, *, tolerance: float = 1e-4,
                sensors: LoopSensors | None = None) -> float:
     """Smallest c [-] at which the loop is unstable at some pose of inertias (S, N, N), by bisection.
 
-    Searches c in (0, 4]; returns 4.0 if the loop is stable at every pose up to there. timestep_s
-    is the control period; sensors, if given, the linear parts of the measurement chain.
+    Searches c in (0, CRITICAL_C_SEARCHED]; returns CRITICAL_C_SEARCHED if the loop is stable at every pose up
+    to there, and at most tolerance if it is unstable down to there (no c > 0 is). timestep_s is the control
+    period; sensors, if given, the linear parts of the measurement chain.
     """
     def unstable(c: float) -> bool:
         trial = AFCGains(kp=gains.kp, kd=gains.kd, c=c, kc=gains.kc)
         return any(spectral_radius(h, trial, timestep_s, sensors) > 1.0 for h in inertias)
 
-    low, high = 0.0, 4.0
+    low, high = 0.0, CRITICAL_C_SEARCHED
     if not unstable(high):
         return high
     while high - low > tolerance:
