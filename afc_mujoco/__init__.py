@@ -51,3 +51,8 @@ def __getattr__(name: str) -> Any:
     if name in _EXPORTS:
         return getattr(import_module(_EXPORTS[name]), name)
     raise AttributeError(f"module 'afc_mujoco' has no attribute '{name}'")
+
+
+def __dir__() -> list[str]:
+    """The module's names with the API's lazy ones (tab completion offers them before their first use)."""
+    return sorted({*globals(), *__all__})

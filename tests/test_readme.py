@@ -34,6 +34,7 @@ def test_every_name_the_package_exports_resolves_and_is_in_its_table() -> None:
     for name in afc_mujoco.__all__:
         assert getattr(afc_mujoco, name) is not None
         assert name == "__version__" or re.search(rf"`{name}[`(]", afc_mujoco.__doc__), name
+    assert set(afc_mujoco.__all__) <= set(dir(afc_mujoco))  # tab completion offers them (it did not: lazy names)
 
 
 def test_user_controller_example_is_the_shipped_file() -> None:
