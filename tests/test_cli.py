@@ -268,3 +268,13 @@ def test_the_table_on_a_narrow_terminal_wraps_its_headers_and_cuts_no_value(run_
     for name in ("mean_error_m", "rms_error_m", "max_error_m"):
         assert f"{record[name] * 1e3:.4f}" in text, text
     assert "…" not in text
+
+
+@pytest.mark.parametrize(("command", "old", "became"), [
+    ("run", "--c", "-p afc.c=..."), ("bench", "--torque-nm", "-p torque.torque_nm=T1;T2"),
+    ("sweep", "--inertia-model", "-p afc.model=..."),
+])
+def test_an_option_of_earlier_versions_says_what_it_became(run_cli, command: str, old: str, became: str) -> None:
+    """(It said "No such option: --c", though the README lists what each renamed option became.)"""
+    code, _, err = run_cli(command, old, "1")
+    assert code == 2 and err == f"{ERROR}{old} is an option of earlier versions: it became {became}\n"

@@ -364,10 +364,23 @@ def _error(message: object) -> None:
           file=sys.stderr)
 
 
+# Options of earlier versions and what each became (README, 'Renamed options')
+RENAMED_OPTIONS = {
+    "--c": "-p afc.c=...", "--kc": "-p afc.kc=...", "--feedforward": "-p afc.feedforward=true",
+    "--kp": "-p afc.kp=... (or pd.kp, ...)", "--kd": "-p afc.kd=... (or pd.kd, ...)",
+    "--torque-nm": "-p torque.torque_nm=T1;T2", "--harmonic-amplitude": "-p harmonic.amplitude_n=...",
+    "--harmonic-frequency": "-p harmonic.frequency_rad_s=...", "--spring-stiffness": "-p spring.stiffness_n_per_m=...",
+    "--spring-anchor": "-p spring.anchor_m=X;Y", "--inertia-model": "-p afc.model=...",
+}
+
+
 def _usage_message(error: Exception, message: str) -> str:
-    """Click's message, or for an option of afc-mujoco itself given after the command (`sweep --engine
-    compiled`, for which click suggests one of the command's options) where it goes."""
+    """Click's message; for an option of afc-mujoco itself given after the command (`sweep --engine
+    compiled`, for which click suggests one of the command's options) where it goes; for an option of an
+    earlier version, what it became."""
     name = getattr(error, "option_name", None)
+    if type(error).__name__ == "NoSuchOption" and name in RENAMED_OPTIONS:
+        return f"{name} is an option of earlier versions: it became {RENAMED_OPTIONS[name]}"
     if type(error).__name__ != "NoSuchOption" or name not in ("--engine", "--version"):
         return message
     if name == "--version":
