@@ -9,7 +9,7 @@ import pytest
 from rich.console import Console
 
 from afc_mujoco.sweep.executors import run_batch
-from afc_mujoco.sweep.figures import default_figures, left_out
+from afc_mujoco.sweep.figures import _axis_label, _held, default_figures, left_out
 from afc_mujoco.sweep.progress import PlainProgress, RichProgress
 from afc_mujoco.sweep.run import SweepInterrupted, run_sweep
 from afc_mujoco.sweep.spec import FigureSpec, build_spec
@@ -169,3 +169,14 @@ def test_plain_progress_says_100_percent_only_at_the_end():
     plain.batch_done(1)
     lines = log.getvalue().splitlines()[1:]
     assert lines[0].startswith("sweep: 1/8 batches, 7/8 scenarios, 99 %, ") and ", 100 %, " in lines[1], lines
+
+
+def test_sweep_figures_say_what_their_scenarios_share_and_the_axes_units():
+    """(A heat map over timestep_s and afc.c said nothing of its torque disturbance or duration; pd.kp's axis had
+    no unit.) The title names the controller, the disturbance and any other setting held away from its default."""
+    rows = [{**point, "stable": True, "mean_error_m": 1e-3}
+            for point in build_spec(params=["afc.c=0.5,0.8", "timestep_s=0.001,0.002", "disturbance=torque",
+                                            "duration_s=2"]).points()]
+    assert _held(rows, ["afc.c", "timestep_s"]) == "controller=afc, disturbance=torque, duration_s=2.0"
+    assert (_axis_label("pd.kp"), _axis_label("afc.c"), _axis_label("timestep_s")) == ("pd.kp [N m/rad]", "afc.c",
+                                                                                        "timestep_s")

@@ -300,8 +300,8 @@ def heatmap(figure_class: Any, rows: Sequence[dict[str, Any]], swept: Sequence[s
         xk, yk = _thinned(len(xs)), _thinned(len(ys))
         ax.set_xticks(np.array(xk) + 0.5, [_tick(xs[i]) for i in xk], rotation=90 if len(xk) > 8 else 0, fontsize=8)
         ax.set_yticks(np.array(yk) + 0.5, [_tick(ys[i]) for i in yk], fontsize=8)
-        ax.set_xlabel(x)
-        ax.set_ylabel(y)
+        ax.set_xlabel(_axis_label(x))
+        ax.set_ylabel(_axis_label(y))
         ax.set_title(_facet_label(others, facet), fontsize=10)
     for k in range(len(facets), rows_n * columns):
         axes[k // columns][k % columns].set_visible(False)
@@ -314,13 +314,36 @@ def heatmap(figure_class: Any, rows: Sequence[dict[str, Any]], swept: Sequence[s
         bar.ax.yaxis.set_minor_formatter(FuncFormatter(lambda v, _: ""))
     fig.legend(handles=[Patch(facecolor="0.82", edgecolor="0.45", hatch="xx", label="unstable")],
                loc="outside lower center", frameon=False, fontsize=9)
-    _say_omitted(fig, omitted)
+    _title(fig, rows, swept, omitted)
     return _save(fig, path)
 
 
-def _say_omitted(fig: Any, omitted: str | None) -> None:
-    if omitted:
-        fig.suptitle(f"not shown: {omitted}", fontsize=8, color="0.3", wrap=True)
+def _title(fig: Any, rows: Sequence[dict[str, Any]], swept: Sequence[str], omitted: str | None) -> None:
+    """What every scenario drawn shares (beyond the defaults) above the figure, and what it leaves out."""
+    held = _held(rows, swept)
+    lines = [f"mean track error{', ' + held if held else ''}", *([f"not shown: {omitted}"] if omitted else [])]
+    fig.suptitle("\n".join(lines), fontsize=9, color="0.2", wrap=True)
+
+
+def _held(rows: Sequence[dict[str, Any]], swept: Sequence[str]) -> str:
+    """The parameters no scenario of rows varies, where they say something: the controller and the disturbance,
+    and any other not at its default ('controller=afc, disturbance=torque, duration_s=5.0')."""
+    shared = []
+    for name, parameter in parameters().items():
+        values = {json.dumps(r.get(name), sort_keys=True) for r in rows}
+        value = rows[0].get(name) if rows else None
+        if name in swept or len(values) != 1 or value is None:
+            continue
+        if name in ("controller", "disturbance") or json.dumps(value) != json.dumps(parameter.default):
+            shared.append(f"{name}={format_value(value)}")
+    return ", ".join(shared)
+
+
+def _axis_label(name: str) -> str:
+    """A parameter's name with its unit, if it has one and its name does not say it: 'afc.kp [s^-2]'."""
+    info = parameters()[name].info
+    unit = info.unit if info is not None and info.unit not in ("", "-") else ""
+    return f"{name} [{unit}]" if unit and not name.endswith(f"_{unit}") else name
 
 
 def line_plot(figure_class: Any, rows: Sequence[dict[str, Any]], swept: Sequence[str], x: str, path: Path,
@@ -360,12 +383,12 @@ def line_plot(figure_class: Any, rows: Sequence[dict[str, Any]], swept: Sequence
         ax.set_ylim(0.1, 10.0)
         ax.text(0.5, 0.5, "no stable scenario: each is marked in the strip above", transform=ax.transAxes,
                 ha="center", va="center", color="0.3")
-    ax.set_xlabel(x)
+    ax.set_xlabel(_axis_label(x))
     ax.set_ylabel("mean track error [mm]")
     ax.yaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
     ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
     ax.yaxis.set_minor_formatter(FuncFormatter(lambda v, _: ""))
     ax.grid(True, which="both", lw=0.3, alpha=0.5)
     ax.legend(fontsize=8, frameon=False, loc="best")
-    _say_omitted(fig, omitted)
+    _title(fig, rows, swept, omitted)
     return _save(fig, path)
