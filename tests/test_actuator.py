@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import re
 
 import closed_form as cf
 import numpy as np
@@ -22,6 +23,7 @@ from afc_mujoco.parameters import Parameters, param
 from afc_mujoco.sensors.settings import PRESETS, ActuatorSettings, SensorSettings
 from afc_mujoco.sim.scenario import Scenario, ScenarioError, SimulationSettings
 from afc_mujoco.sim.simulation import simulate
+from afc_mujoco.sweep.spec import build_spec
 
 H_S = 0.001
 TORQUE_10 = (ConstantTorque(torque_nm=(10.0, 10.0)),)  # needs 10 / 0.263 = 38 A per joint in steady state
@@ -292,6 +294,36 @@ def test_cutoffs_are_checked_against_the_control_period_s_nyquist_rate():
             Scenario(simulation=_settings(0.2, 5), sensors=sensors)
     with pytest.raises(ScenarioError, match="40 control periods"):
         Scenario(simulation=_settings(0.2, 5), sensors=SensorSettings(delay_periods=40))
+
+
+@pytest.mark.parametrize(("given", "needs"), [
+    ({"encoder_counts_per_rev": 16}, "sensors.angle = encoder"),
+    ({"velocity": "difference", "velocity_noise_rad_s": 0.1}, "sensors.velocity = tachometer"),
+    ({"acceleration_cutoff_hz": 20.0}, "sensors.acceleration = lowpass"),
+    ({"acceleration_order": 3}, "sensors.acceleration = lowpass"),
+    ({"observer_bandwidth_hz": 5.0}, "sensors.velocity or sensors.acceleration = observer"),
+    ({"torque_cutoff_hz": 50.0}, "sensors.torque_order > 0"),
+    ({"matched_filter": True}, "sensors.acceleration = lowpass"),
+])
+def test_a_sensor_setting_the_chain_does_not_use_is_refused(given, needs):
+    """(Each ran with no effect, and results.json recorded it: encoder_counts_per_rev = 16 on an exact angle.)"""
+    name = next(n for n in given if n not in ("velocity",))
+    with pytest.raises(ScenarioError, match=f"^sensors.{name} acts only with {re.escape(needs)}: here it would have "):
+        Scenario(sensors=SensorSettings(**given))
+
+
+def test_sensor_settings_apply_where_their_choice_is_made_and_collapse_elsewhere(run_cli, tmp_path):
+    """In a sweep over the choice, a setting applies to the scenarios that make it and is empty in the others
+    (which are then one scenario); given where no scenario makes it, it is a one-line error."""
+    points = build_spec(params=["sensors.angle=exact,encoder", "sensors.encoder_counts_per_rev=16,64"]).points()
+    assert sorted((p["sensors.angle"], p["sensors.encoder_counts_per_rev"]) for p in points) == [
+        ("encoder", 16), ("encoder", 64), ("exact", None)]
+    code, _, err = run_cli(*RUN, "-p", "sensors.encoder_counts_per_rev=16", "--out", str(tmp_path / "out"))
+    assert code == 2 and err == ("afc-mujoco: error: parameter 'sensors.encoder_counts_per_rev' applies only to "
+                                 "scenarios with sensors.angle = encoder, and no scenario has it\n")
+    code, _, err = run_cli(*RUN, "-p", "sensors.angle=encoder", "-p", "sensors.encoder_counts_per_rev=16", "--out",
+                           str(tmp_path / "encoder"))
+    assert code == 0, err
 
 
 # --- bad values through the CLI -----------------------------------------------------------------------

@@ -113,6 +113,12 @@ def test_old_names_are_aliases_of_the_new_ones(tmp_path):
         build_spec(params=["c=0.5", "afc.c=0.6"])
 
 
+def test_params_given_as_one_string_is_a_type_error():
+    """(Read character by character: "--param needs NAME=VALUES ..., got 'a'" from Python.)"""
+    with pytest.raises(TypeError, match="got the string 'afc.c=0.5:0.9:5': pass \\['afc.c=0.5:0.9:5'\\]"):
+        build_spec(params="afc.c=0.5:0.9:5")
+
+
 @pytest.mark.parametrize(("param", "message"), [
     ("afc.cc=1", "--param: unknown parameter 'afc.cc' (did you mean 'afc.c'?)"),
     ("afc.c", "--param needs NAME=VALUES (e.g. afc.c=0.2:1.6:8), got 'afc.c'"),

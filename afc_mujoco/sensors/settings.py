@@ -11,7 +11,9 @@ chosen before any run with it.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import mujoco
 
@@ -75,6 +77,11 @@ class SensorSettings(Parameters):
         """Whether any channel draws noise."""
         return self.angle_noise_rad > 0 or self.velocity_noise_rad_s > 0 or self.torque_noise_nm > 0
 
+    def unused(self) -> list[str]:
+        """The settings given other than their defaults that this chain does not use (`USED_ONLY_WITH`)."""
+        default, values = SensorSettings().values(), self.values()
+        return [name for name, rule in USED_ONLY_WITH.items() if values[name] != default[name] and not rule.holds(values)]
+
     def cutoffs_hz(self) -> dict[str, float]:
         """The low-pass cutoffs this chain uses, by parameter name."""
         cutoffs = {}
@@ -85,6 +92,35 @@ class SensorSettings(Parameters):
         if self.torque_order > 0:
             cutoffs["torque_cutoff_hz"] = self.torque_cutoff_hz
         return cutoffs
+
+
+@dataclass(frozen=True)
+class UsedOnlyWith:
+    """When a sensor setting acts: `holds` of the chain's values by name; `text` says it; `example` is one choice of
+    the others with which it does (to check a value of the setting on its own)."""
+
+    text: str
+    holds: Callable[[dict[str, Any]], bool]
+    example: dict[str, Any]
+
+
+_LOWPASS = UsedOnlyWith("sensors.acceleration = lowpass", lambda s: s["acceleration"] == "lowpass",
+                        {"acceleration": "lowpass"})
+# The settings that act only with some choice of another: elsewhere they have no effect, so that a value given for
+# one there is an error, not a no-op.
+USED_ONLY_WITH: dict[str, UsedOnlyWith] = {
+    "encoder_counts_per_rev": UsedOnlyWith("sensors.angle = encoder", lambda s: s["angle"] == "encoder",
+                                           {"angle": "encoder"}),
+    "velocity_noise_rad_s": UsedOnlyWith("sensors.velocity = tachometer", lambda s: s["velocity"] == "tachometer",
+                                         {"velocity": "tachometer"}),
+    "acceleration_cutoff_hz": _LOWPASS,
+    "acceleration_order": _LOWPASS,
+    "observer_bandwidth_hz": UsedOnlyWith("sensors.velocity or sensors.acceleration = observer",
+                                          lambda s: "observer" in (s["velocity"], s["acceleration"]),
+                                          {"acceleration": "observer"}),
+    "torque_cutoff_hz": UsedOnlyWith("sensors.torque_order > 0", lambda s: s["torque_order"] > 0, {"torque_order": 1}),
+    "matched_filter": _LOWPASS,
+}
 
 
 @dataclass(frozen=True, kw_only=True)

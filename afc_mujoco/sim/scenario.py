@@ -22,7 +22,7 @@ from afc_mujoco.controllers.afc import AFCGains
 from afc_mujoco.disturbances import DISTURBANCES, Disturbance
 from afc_mujoco.errors import AfcMujocoError
 from afc_mujoco.parameters import Parameters, param
-from afc_mujoco.sensors.settings import ActuatorSettings, SensorSettings
+from afc_mujoco.sensors.settings import USED_ONLY_WITH, ActuatorSettings, SensorSettings
 
 INTEGRATORS: dict[str, mujoco.mjtIntegrator] = {
     "euler": mujoco.mjtIntegrator.mjINT_EULER,
@@ -105,6 +105,10 @@ class Scenario:
         kinds = [d.name for d in self.disturbances]
         if len(set(kinds)) != len(kinds):
             raise ScenarioError("each disturbance kind may be given once per scenario")
+        unused = self.sensors.unused()
+        if unused:
+            raise ScenarioError(f"sensors.{unused[0]} acts only with {USED_ONLY_WITH[unused[0]].text}: here it would "
+                                "have no effect (leave it at its default, or choose that)")
         nyquist = 0.5 / self.simulation.control_period_s
         for name, cutoff in self.sensors.cutoffs_hz().items():
             if cutoff >= nyquist:

@@ -47,7 +47,7 @@ from afc_mujoco.disturbances import DISTURBANCES
 from afc_mujoco.errors import AfcMujocoError
 from afc_mujoco.limits import check_steps
 from afc_mujoco.parameters import ParameterInfo, parameters_of
-from afc_mujoco.sensors.settings import PRESETS, ActuatorSettings, SensorSettings
+from afc_mujoco.sensors.settings import PRESETS, USED_ONLY_WITH, ActuatorSettings, SensorSettings
 from afc_mujoco.sim.scenario import Scenario, SimulationSettings
 
 
@@ -57,6 +57,8 @@ class SweepError(AfcMujocoError, ValueError):
 
 Value = float | bool | str | tuple[float, ...]
 Point = dict[str, Any]  # one scenario's parameters by name; None where one does not apply
+
+SENSOR_RULES = {f"sensors.{name}": rule for name, rule in USED_ONLY_WITH.items()}
 
 # Names of earlier versions -> today's.
 ALIASES = {
@@ -92,6 +94,8 @@ class Parameter:
     @property
     def applies_text(self) -> str:
         """Where it applies, for tables and errors."""
+        if self.name in SENSOR_RULES:
+            return f"scenarios with {SENSOR_RULES[self.name].text}"
         if self.scope == "all":
             return "all"
         return f"the {self.part} controller" if self.scope == "controller" else \
@@ -143,7 +147,10 @@ def controller_part(value: str) -> str:
 
 
 def applies(parameter: Parameter, point: Point) -> bool:
-    """Whether a parameter matters to the scenario of this point."""
+    """Whether a parameter matters to the scenario of this point (a full one: every parameter has a value)."""
+    if parameter.name in SENSOR_RULES:  # a sensor setting that acts only with some choice of another
+        return SENSOR_RULES[parameter.name].holds({name[len("sensors."):]: value for name, value in point.items()
+                                                    if name.startswith("sensors.")})
     if parameter.scope == "all":
         return True
     if parameter.scope == "controller":

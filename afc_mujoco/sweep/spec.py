@@ -40,6 +40,7 @@ from afc_mujoco.errors import AfcMujocoError, ArmFitError
 from afc_mujoco.limits import check_scenario_count
 from afc_mujoco.sweep.parameters import (
     ALIASES,
+    SENSOR_RULES,
     Parameter,
     Point,
     SweepError,
@@ -145,6 +146,8 @@ def _check_values(parameter: Parameter, values: Sequence[Value]) -> None:
         probe["controller"] = parameter.part
     elif parameter.scope == "disturbance":
         probe["disturbance"] = parameter.part
+    elif parameter.name in SENSOR_RULES:  # with the choice of the others that makes it act
+        probe.update({f"sensors.{name}": value for name, value in SENSOR_RULES[parameter.name].example.items()})
     for value in values:
         if parameter.name in ("timestep_s", "duration_s") and isinstance(value, float) and value > 0:
             other = "duration_s" if parameter.name == "timestep_s" else "timestep_s"
@@ -277,6 +280,8 @@ def build_spec(
 
     heatmaps: "X,Y" pairs and lines: names, added to the file's figures.
     """
+    if isinstance(params, str):  # one string would be read character by character
+        raise TypeError(f"params is a sequence of 'NAME=VALUES' strings, got the string {params!r}: pass [{params!r}]")
     spec = load_spec_file(file) if file is not None else SweepSpec()
     grids = list(spec.grids)
     given: set[str] = set()
