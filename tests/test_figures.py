@@ -64,8 +64,8 @@ def test_table_is_the_printed_table_of_results_json(bench_dir: Path, report_dir:
                         "| peak current (A) | verdict |")
     assert lines[1] == "|---|---|---:|---:|---:|---:|---:|---:|---|"
     records = json.loads((bench_dir / "results.json").read_text())["cases"]
-    assert len(lines) == 2 + len(records)
-    for line, record in zip(lines[2:], records, strict=True):
+    assert len(lines) == 2 + len(records) + 2 and lines[-2:] == ["", "Every case: duration_s=1."]  # off the paper's
+    for line, record in zip(lines[2:-2], records, strict=True):
         cells = [c.strip() for c in line.strip("|").split("|")]
         assert cells[:2] == [record["controller"], record["disturbance"]]
         assert cells[2] == f"{record['mean_error_m'] * 1e3:.4f}"
@@ -191,3 +191,17 @@ def test_the_track_error_axis_spans_the_run_when_a_case_diverged_early(tmp_path:
     ax = Figure().add_subplot()
     figures.draw_error(ax, sorted(cases, key=lambda c: c.controller))  # the diverged case first
     assert ax.get_xlim() == (0.0, 0.3)
+
+
+def test_a_report_says_the_settings_its_cases_share_away_from_the_papers() -> None:
+    """(A lab arm's report looked like the paper's: nothing said which sensors and drive it had.)"""
+    from afc_mujoco.paper.bench import field_scenarios
+
+    records = [paper_record(r) for r in run_scenarios(field_scenarios("afc,pd", "none", [
+        "sensors=lab", "duration_s=0.05"])).results]
+    assert figures.held_settings(records) == (
+        "duration_s=0.05, sensors.angle=encoder, sensors.velocity=difference, sensors.acceleration=lowpass, "
+        "sensors.torque_noise_nm=0.02, sensors.torque_bias_nm=0.02, sensors.torque_order=1, sensors.delay_periods=1, "
+        "actuator.current_limit_a=50, actuator.kt_error=-0.1, actuator.current_lag_s=0.000159155")
+    (default,) = run_scenarios(field_scenarios("pd", "none", [])).results  # the paper's settings
+    assert figures.held_settings([paper_record(default)]) == ""

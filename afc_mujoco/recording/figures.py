@@ -22,12 +22,15 @@ from typing import Any
 
 import numpy as np
 
+from afc_mujoco.arms.arm import default_arm
 from afc_mujoco.controllers import CONTROLLERS
 from afc_mujoco.errors import AfcMujocoError
 from afc_mujoco.outputs import REPORT_AT_TOP, RUN_FILES
 from afc_mujoco.recording.entities import RECORDING_FILE, REFERENCE
 from afc_mujoco.recording.reader import RecordingContents, read_recording
 from afc_mujoco.results import OutputError, prepare_output_dir, record_rows, write_atomic
+from afc_mujoco.sensors.settings import ActuatorSettings, SensorSettings
+from afc_mujoco.sim.scenario import SimulationSettings
 
 RESULTS_FILE = "results.json"
 TABLE_FILE = "table.md"
@@ -85,7 +88,8 @@ def write_report(results_dir: Path, out_dir: Path) -> Report:
         for old in out_dir.glob(pattern):
             _remove(old)
     table_path = out_dir / TABLE_FILE
-    table = markdown_table([c.record for c in cases])
+    held = held_settings([c.record for c in cases])
+    table = markdown_table([c.record for c in cases]) + (f"\nEvery case: {held}.\n" if held else "")
     write_atomic(table_path, lambda file: file.write(table))
     try:
         figure_class = _matplotlib_figure()
@@ -110,7 +114,7 @@ def write_report(results_dir: Path, out_dir: Path) -> Report:
     labels = " vs ".join(dict.fromkeys(_controller_label(c.controller) for c in cases))
     title = (f"{labels}: end-point path (top) and track error (bottom) per disturbance" if len(columns) > 1
              else "End-point path (top) and track error (bottom)")
-    fig.suptitle(title, wrap=True)
+    fig.suptitle(title + (f"\n{held}" if held else ""), wrap=True)
     written.append(_save(fig, out_dir / "overview.png"))
     return Report(written=[*written, table_path])
 
@@ -312,7 +316,12 @@ def draw_error(ax: Any, cases: list[Case], *, compact: bool = False) -> None:
     ax.set_ylabel("track error [mm]")
     ax.set_title(f"track error: {disturbance_title(cases[0].record)}", fontsize=10 if compact else 11)
     ax.set_xlim(0.0, max(_duration_s(case) for case in cases))  # the whole run, not one diverged case's part
-    ax.set_ylim(bottom=0.0)
+    errors = np.concatenate([np.asarray(case.error_mm, dtype=float).ravel() for case in cases])
+    errors = errors[np.isfinite(errors)]
+    if errors.size and errors.max() > 0:  # room above the curves for the legend (it hid PD's last peaks)
+        ax.set_ylim(0.0, 1.35 * float(errors.max()))
+    else:
+        ax.set_ylim(bottom=0.0)
     ax.legend(loc="upper right", fontsize=7 if compact else 8, framealpha=0.9)
     ax.grid(alpha=0.3)
 
@@ -320,6 +329,36 @@ def draw_error(ax: Any, cases: list[Case], *, compact: bool = False) -> None:
 def _duration_s(case: Case) -> float:
     """The simulated time of a case [s] (its series end earlier where it diverged)."""
     return float(case.record["parameters"]["simulation"]["duration_s"])
+
+
+def held_settings(records: list[dict[str, Any]]) -> str:
+    """The settings every case shares away from the paper's experiment (the arm, the step, integrator and duration,
+    the sensors and the drive), as 'sensors.angle=encoder, actuator.kt_error=-0.1'; '' where there are none (a
+    figure of a lab arm's run then says it is one)."""
+    paper = {"arm": default_arm().name, **{f"simulation.{k}": v for k, v in _plain(SimulationSettings().values()).items()},
+             **{f"sensors.{k}": v for k, v in SensorSettings().values().items() if k != "seed"},
+             **{f"actuator.{k}": v for k, v in ActuatorSettings().values().items()}}
+    shared = []
+    for name, default in paper.items():
+        values = {json.dumps(_setting(r, name)) for r in records}
+        if len(values) == 1 and json.dumps(_setting(records[0], name)) != json.dumps(default):
+            value = _setting(records[0], name)
+            shared.append(f"{name.removeprefix('simulation.')}={f'{value:.6g}' if isinstance(value, float) else value}")
+    return ", ".join(shared)
+
+
+def _setting(record: dict[str, Any], name: str) -> Any:
+    """A case's setting by dotted name ('sensors.angle', 'arm': the arm's name) from its results.json record."""
+    parameters = record["parameters"]
+    if name == "arm":
+        return parameters["arm"]["name"]
+    group, key = name.split(".", 1)
+    return parameters[group][key]
+
+
+def _plain(values: dict[str, Any]) -> dict[str, Any]:
+    """Tuples as JSON lists, so that a default compares with what results.json holds."""
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in values.items()}
 
 
 def markdown_table(records: list[dict[str, Any]]) -> str:
