@@ -207,8 +207,8 @@ def test_settings_by_option_or_parameter(run_cli, tmp_path: Path, command: str) 
     twice" for a -p given once.)"""
     ways = {"option": ["--duration", "0.02", "--timestep", "0.002", "--integrator", "euler"],
             "param": ["-p", "duration_s=0.02", "-p", "timestep_s=0.002", "-p", "integrator=euler"]}
-    for name, args in ways.items():
-        assert run_cli(command, *args, "--no-record", "--out", str(tmp_path / name))[0] == 0
+    for name, args in ways.items():  # the numpy path: no loop of its own to compile for Euler's split step
+        assert run_cli("--engine", "numpy", command, *args, "--no-record", "--out", str(tmp_path / name))[0] == 0
     option, param = (json.loads((tmp_path / n / "results.json").read_text())["cases"] for n in ways)
     simulation = option[0]["parameters"]["simulation"]
     assert option == param and (simulation["timestep_s"], simulation["integrator"]) == (0.002, "euler"), simulation
