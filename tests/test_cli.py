@@ -278,3 +278,12 @@ def test_an_option_of_earlier_versions_says_what_it_became(run_cli, command: str
     """(It said "No such option: --c", though the README lists what each renamed option became.)"""
     code, _, err = run_cli(command, old, "1")
     assert code == 2 and err == f"{ERROR}{old} is an option of earlier versions: it became {became}\n"
+
+
+def test_bench_takes_one_value_per_parameter(run_cli, tmp_path: Path) -> None:
+    """(-p afc.c=0.9,1.1 ran both, in rows the table could not tell apart, and judged the claims over them all.)"""
+    code, _, err = run_cli("bench", *SHORT, "-p", "afc.c=0.9,1.1", "--out", str(tmp_path / "out"))
+    assert code == 2 and err == f"{ERROR}bench takes one value per parameter, and -p afc.c=0.9,1.1 gives 2: use sweep to vary it\n"
+    assert not (tmp_path / "out").exists()
+    assert run_cli("bench", "--duration", "0.05", "--no-record", "-p", "torque.torque_nm=5;2", "--disturbances", "torque",
+                   "--out", str(tmp_path / "vector"))[0] == 0  # a vector is one value

@@ -45,6 +45,7 @@ from afc_mujoco.sim.scenario import INTEGRATORS, Scenario, SimulationSettings
 from afc_mujoco.sim.simulation import simulate
 from afc_mujoco.sweep.cli import sweep as sweep_command
 from afc_mujoco.sweep.parameters import ALIASES, SweepError, format_value
+from afc_mujoco.sweep.spec import parse_param_option
 from afc_mujoco.user_parts import part_failure
 
 app = typer.Typer(
@@ -200,6 +201,11 @@ def bench(
     """Run every controller under every disturbance case as one batch (default: the paper's eight cases).
 
     The paper's claims are judged (and --check applies) on the paper's arm only."""
+    for text in param or []:  # its table tells cases apart by controller and disturbance only
+        name, values = parse_param_option(text)
+        if len(values) > 1:
+            raise SweepError(f"bench takes one value per parameter, and -p {text.strip()} gives {len(values)}: "
+                             "use sweep to vary it")
     scenarios = field_scenarios(controllers, disturbances,
                                 _settings_params(param, timestep, integrator, duration, sensors, arm))
     check_run(scenarios, record=record, out=out)
