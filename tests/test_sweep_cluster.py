@@ -83,6 +83,25 @@ def test_an_existing_scheduler_by_address(tmp_path):
     assert (tmp_path / "remote" / "results.json").read_bytes() == (tmp_path / "local" / "results.json").read_bytes()
 
 
+def test_the_sweep_command_on_a_scheduler_cuts_and_says_by_the_clusters_threads(monkeypatch, capsys, tmp_path):
+    """(Without --workers it took this machine's cores: "dask executor, 2 workers" and timings.json's 2 for a
+    cluster of one worker thread.)"""
+    import logging
+
+    from distributed import LocalCluster
+
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address=None, silence_logs=logging.ERROR) as cluster:
+        monkeypatch.setattr(sys, "argv", ["afc-mujoco", "sweep", "-p", "afc.c=0.5,0.8", "-p", "duration_s=0.05",
+                                          "--scheduler", cluster.scheduler_address, "--no-figures",
+                                          "--out", str(tmp_path)])
+        with pytest.raises(SystemExit) as exit_info:
+            main()
+    out, err = capsys.readouterr()
+    assert exit_info.value.code == 0, err
+    assert "dask executor, 1 worker)" in out and json.loads((tmp_path / "timings.json").read_text())["workers"] == 1
+
+
 def test_ctrl_c_on_a_dask_sweep_is_one_line_with_no_worker_tracebacks(tmp_path):
     """SIGINT to the process group, as a terminal sends it: the local cluster's worker processes ignore it (they
     are started with it ignored), so stderr holds the progress and the one 'interrupted' line, no traceback."""

@@ -43,8 +43,10 @@ def sweep(
         "-p arm=ARMS.", show_default=False)] = None,
     out: Annotated[Path, typer.Option("--out", parser=folder, metavar="<path>", help="Folder for plan.json, batches/, results.csv/.json, "
                                        "timings.json and figures/.")] = Path("results/sweep"),
-    workers: Annotated[int, typer.Option("--workers", min=1, help="Worker processes (local) or "
-                                          "workers of the local Dask cluster; at most one per core.")] = _WORKERS,
+    workers: Annotated[int | None, typer.Option(
+        "--workers", min=1, help=f"Worker processes (local) or workers of the local Dask cluster, at most one per "
+        f"core [default: {_WORKERS}, one per core]; with --scheduler, how finely to cut the sweep [default: the "
+        "cluster's threads].", show_default=False)] = None,
     batch_size: Annotated[int | None, typer.Option(
         "--batch-size", min=1, help=f"At most this many scenarios per MuJoCo model (a new sweep's; default "
         f"{DEFAULT_BATCH_SIZE}).", show_default=False)] = None,
@@ -85,7 +87,7 @@ def sweep(
         if given or not resume else None
     wanted = build_spec(heatmaps=heatmap or (), lines=line or ()).figures if (heatmap or line) else None
     if scheduler is None:  # this machine's processes: no more than its cores
-        workers, note = local_workers(workers)
+        workers, note = local_workers(workers if workers is not None else _WORKERS)
         if note:
             print(f"afc-mujoco: {note}", file=sys.stderr)
     runner = DaskExecutor(scheduler, workers) if executor is ExecutorName.dask or scheduler else LocalExecutor(workers)
