@@ -177,6 +177,6 @@ def test_sweep_figures_say_what_their_scenarios_share_and_the_axes_units():
     rows = [{**point, "stable": True, "mean_error_m": 1e-3}
             for point in build_spec(params=["afc.c=0.5,0.8", "timestep_s=0.001,0.002", "disturbance=torque",
                                             "duration_s=2"]).points()]
-    assert _held(rows, ["afc.c", "timestep_s"]) == "controller=afc, disturbance=torque, duration_s=2.0"
+    assert _held(rows, ["afc.c", "timestep_s"]) == "controller=afc, disturbance=torque, duration_s=2"
     assert (_axis_label("pd.kp"), _axis_label("afc.c"), _axis_label("timestep_s")) == ("pd.kp [N m/rad]", "afc.c",
                                                                                         "timestep_s")

@@ -335,7 +335,7 @@ def _held(rows: Sequence[dict[str, Any]], swept: Sequence[str]) -> str:
         if name in swept or len(values) != 1 or value is None:
             continue
         if name in ("controller", "disturbance") or json.dumps(value) != json.dumps(parameter.default):
-            shared.append(f"{name}={format_value(value)}")
+            shared.append(f"{name}={f'{value:.6g}' if isinstance(value, float) else format_value(value)}")
     return ", ".join(shared)
 
 
@@ -343,7 +343,7 @@ def _axis_label(name: str) -> str:
     """A parameter's name with its unit, if it has one and its name does not say it: 'afc.kp [s^-2]'."""
     info = parameters()[name].info
     unit = info.unit if info is not None and info.unit not in ("", "-") else ""
-    return f"{name} [{unit}]" if unit and not name.endswith(f"_{unit}") else name
+    return f"{name} [{unit}]" if unit and not name.lower().endswith(f"_{unit.lower()}") else name
 
 
 def line_plot(figure_class: Any, rows: Sequence[dict[str, Any]], swept: Sequence[str], x: str, path: Path,
