@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+from afc_mujoco.kernel.law import HAVE_NUMBA, engine
 from afc_mujoco.paper.table import TABLE_1_MEAN_ERROR_M
 
 SHORT = ["--duration", "1.0", "--no-record"]
@@ -29,6 +30,8 @@ def test_bench_writes_every_case_with_paper_values(run_cli, tmp_path: Path) -> N
         assert case["parameters"]["simulation"]["duration_s"] == 1.0
     timings = json.loads((tmp_path / "timings.json").read_text())
     assert timings["arm_steps_per_s"] == timings["arm_steps"] / (timings["wall_time_s"] - timings["compile_s"])
+    asked = engine()
+    assert timings["engine"] == ({"auto": "compiled" if HAVE_NUMBA else "numpy"}.get(asked, asked))  # (not said)
     assert "wall" not in (tmp_path / "results.json").read_text()
     for case in ("none", "torque", "spring", "harmonic"):
         assert case in out

@@ -448,6 +448,7 @@ def test_a_bad_engine_name_is_one_line_and_exit_2(tmp_path):
         assert done.returncode == 2, done.stderr
         assert done.stderr.count("\n") == 1 and "not one of auto, compiled, numpy" in done.stderr
         assert "Traceback" not in done.stderr
+        assert ("--engine 'turbo'" if env == {} else "AFC_MUJOCO_ENGINE='turbo'") in done.stderr  # what said it
 
 
 def test_a_users_law_controller_runs_compiled_with_the_numbers_of_its_python_twin(run_cli, tmp_path):

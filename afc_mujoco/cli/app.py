@@ -22,7 +22,7 @@ from afc_mujoco.arms.path import CirclePath
 from afc_mujoco.cli.paths import folder
 from afc_mujoco.controllers.afc import AFCController, AFCGains
 from afc_mujoco.errors import AfcMujocoError, Interrupted
-from afc_mujoco.kernel.law import ENGINE_VARIABLE
+from afc_mujoco.kernel.law import ENGINE_VARIABLE, ENGINES, EngineError
 from afc_mujoco.kernel.law import engine as choose_engine
 from afc_mujoco.limits import check_run
 from afc_mujoco.mujoco_warnings import silence_mujoco_warnings
@@ -75,6 +75,8 @@ def _main_options(
                          f"[default: ${ENGINE_VARIABLE}, else auto]")] = None,
 ) -> None:
     """Active Force Control vs PD on the Mailah-Hewit-Meeran two-link arm, simulated in MuJoCo."""
+    if engine is not None and (engine.strip().lower() or "auto") not in ENGINES:  # named as the option it is
+        raise EngineError(f"--engine {engine!r} is not one of {', '.join(ENGINES)}")
     chosen = choose_engine(engine)  # a bad name or a missing numba: one line, before any work
     os.environ[ENGINE_VARIABLE] = chosen  # read by every batch, in this process and in sweep workers
 

@@ -90,6 +90,7 @@ def write_results(report: RunReport, out: Path, *, claims: bool) -> None:
         "compile_s": report.compile_s,
         "arm_steps": report.arm_steps,
         "arm_steps_per_s": arm_steps_per_s(report.arm_steps, report.wall_time_s, report.compile_s),
+        "engine": "+".join(sorted({r.engine for r in report.results})),  # compiled, numpy, or both (batches differ)
     })
 
 

@@ -19,7 +19,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from itertools import groupby
 from typing import Protocol
 
@@ -73,6 +73,7 @@ class ScenarioResult:
     metrics: TrackingMetrics | None
     traces: Traces | None
     peak_current_a: float | None = None  # largest |motor current| over the run [A]; None when it diverged
+    engine: str = field(default="", compare=False)  # the loop that ran it: compiled or numpy (the same numbers)
 
 
 def simulate(
@@ -242,6 +243,7 @@ class BatchRun:
                 metrics=errors.metrics(arm) if stable else None,
                 peak_current_a=float(peak_current_a[arm]) if stable else None,
                 traces=traces,
+                engine=self.engine_used,
             ))
         results: list[ScenarioResult | None] = [None] * len(self.order)
         for position, original in enumerate(self.order):
