@@ -290,3 +290,11 @@ def test_bench_takes_one_value_per_parameter(run_cli, tmp_path: Path) -> None:
     assert not (tmp_path / "out").exists()
     assert run_cli("bench", "--duration", "0.05", "--no-record", "-p", "torque.torque_nm=5;2", "--disturbances", "torque",
                    "--out", str(tmp_path / "vector"))[0] == 0  # a vector is one value
+
+
+@pytest.mark.parametrize(("option", "name"), [("--duration", "duration_s"), ("--timestep", "timestep_s"),
+                                              ("--sensors", "sensors")])
+def test_a_setting_of_runs_given_to_sweep_says_its_parameter(run_cli, option: str, name: str) -> None:
+    """(sweep --duration 2 said "No such option: --duration".)"""
+    code, _, err = run_cli("sweep", option, "2", "-p", "afc.c=1")
+    assert code == 2 and err == f"{ERROR}sweep takes {option} as -p {name}=VALUES (one value, a list or a range)\n"

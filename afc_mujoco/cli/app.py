@@ -382,19 +382,26 @@ RENAMED_OPTIONS = {
 }
 
 
+# run's and bench's settings of their own that sweep takes as parameters
+SWEPT_SETTINGS = {"--duration": "duration_s", "--timestep": "timestep_s", "--integrator": "integrator",
+                  "--sensors": "sensors"}
+
+
 def _usage_message(error: Exception, message: str) -> str:
-    """Click's message; for an option of afc-mujoco itself given after the command (`sweep --engine
-    compiled`, for which click suggests one of the command's options) where it goes; for an option of an
-    earlier version, what it became."""
-    name = getattr(error, "option_name", None)
-    if type(error).__name__ == "NoSuchOption" and name in RENAMED_OPTIONS:
-        return f"{name} is an option of earlier versions: it became {RENAMED_OPTIONS[name]}"
-    if type(error).__name__ != "NoSuchOption" or name not in ("--engine", "--version"):
-        return message
-    if name == "--version":
-        return "--version is an option of afc-mujoco itself: afc-mujoco --version"
+    """Click's message; for an unknown option that is an option of afc-mujoco itself given after the command
+    (`sweep --engine compiled`, for which click suggests one of the command's options), where it goes; for an
+    option of an earlier version, what it became; for a setting of run's that sweep takes as a parameter, which."""
+    unknown = getattr(error, "option_name", None) if type(error).__name__ == "NoSuchOption" else None
     command = getattr(getattr(error, "ctx", None), "info_name", None) or "COMMAND"
-    return f"--engine is an option of afc-mujoco itself: give it before the command, as in afc-mujoco --engine ... {command}"
+    if unknown in RENAMED_OPTIONS:
+        return f"{unknown} is an option of earlier versions: it became {RENAMED_OPTIONS[unknown]}"
+    if command == "sweep" and unknown in SWEPT_SETTINGS:
+        return f"sweep takes {unknown} as -p {SWEPT_SETTINGS[unknown]}=VALUES (one value, a list or a range)"
+    if unknown == "--version":
+        return "--version is an option of afc-mujoco itself: afc-mujoco --version"
+    if unknown == "--engine":
+        return f"--engine is an option of afc-mujoco itself: give it before the command, as in afc-mujoco --engine ... {command}"
+    return message
 
 
 def main() -> None:
