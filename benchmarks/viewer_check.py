@@ -184,21 +184,35 @@ def viewer(recording: Path, display: str, work: Path) -> Iterator[Screen]:
         window = _window(screen, process)
         screen.xdotool("windowmove", window, "0", "0")
         screen.xdotool("windowsize", window, str(SCREEN[0]), str(SCREEN[1]))
-        screen.xdotool("windowfocus", window)  # no window manager: keys go to the focused window
+        _focus(screen, window)  # no window manager: keys go to the focused window
         yield screen
     finally:
         _end(process)
         log.close()
 
 
+def _focus(screen: Screen, window: str, timeout_s: float = 30.0) -> None:
+    """Give the window the keyboard focus, once the X server lets it have it (a window is found before it is
+    viewable, and X refuses the focus until then: `xdotool windowfocus` exited 1 in a CI run of 2026-12-25)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            screen.xdotool("windowfocus", window)
+            return
+        except subprocess.CalledProcessError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.5)
+
+
 def _window(screen: Screen, process: subprocess.Popen, timeout_s: float = 90.0) -> str:
-    """The id of the viewer's window, once it is there (ours is the only X client on the display)."""
+    """The id of the viewer's window, once it is there and shown (ours is the only X client on the display)."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if process.poll() is not None:
             raise RuntimeError(f"the viewer exited with code {process.returncode}")
-        found = subprocess.run(["xdotool", "search", "--name", "Rerun"], env=screen.env, capture_output=True,
-                               text=True).stdout.split()
+        found = subprocess.run(["xdotool", "search", "--onlyvisible", "--name", "Rerun"], env=screen.env,
+                               capture_output=True, text=True).stdout.split()
         if found:
             return found[0]
         time.sleep(1.0)
