@@ -335,13 +335,13 @@ def held_settings(records: list[dict[str, Any]]) -> str:
     """The settings every case shares away from the paper's experiment (the arm, the step, integrator and duration,
     the sensors and the drive), as 'sensors.angle=encoder, actuator.kt_error=-0.1'; '' where there are none (a
     figure of a lab arm's run then says it is one)."""
-    paper = {"arm": default_arm().name, **{f"simulation.{k}": v for k, v in _plain(SimulationSettings().values()).items()},
+    paper = {"arm": default_arm().name, **{f"simulation.{k}": v for k, v in SimulationSettings().values().items()},
              **{f"sensors.{k}": v for k, v in SensorSettings().values().items() if k != "seed"},
              **{f"actuator.{k}": v for k, v in ActuatorSettings().values().items()}}
     shared = []
     for name, default in paper.items():
         values = {json.dumps(_setting(r, name)) for r in records}
-        if len(values) == 1 and json.dumps(_setting(records[0], name)) != json.dumps(default):
+        if len(values) == 1 and json.dumps(_setting(records[0], name)) != json.dumps(default):  # tuples as lists
             value = _setting(records[0], name)
             shared.append(f"{name.removeprefix('simulation.')}={f'{value:.6g}' if isinstance(value, float) else value}")
     return ", ".join(shared)
@@ -354,11 +354,6 @@ def _setting(record: dict[str, Any], name: str) -> Any:
         return parameters["arm"]["name"]
     group, key = name.split(".", 1)
     return parameters[group][key]
-
-
-def _plain(values: dict[str, Any]) -> dict[str, Any]:
-    """Tuples as JSON lists, so that a default compares with what results.json holds."""
-    return {k: list(v) if isinstance(v, tuple) else v for k, v in values.items()}
 
 
 def markdown_table(records: list[dict[str, Any]]) -> str:

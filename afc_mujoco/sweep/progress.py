@@ -60,6 +60,11 @@ class _Rate:
         return (steps - before) / (now - since) if now > since and steps > before else None
 
 
+def whole_percent(done: int, total: int) -> int:
+    """Per cent of total done, rounded down, so that 100 % is the end (7/8 batches at 99.6 % said 100 %)."""
+    return min(100 * done // max(total, 1), 100)
+
+
 class NoProgress:
     """Reports nothing."""
 
@@ -110,8 +115,7 @@ class PlainProgress:
     def _status(self) -> None:
         self.last = now = time.perf_counter()
         elapsed = now - self.started
-        percent = min(100 * self.steps // self.total, 100)  # of the arm-steps, running batches' too; rounded
-        # down, so that 100 % is the end (7/8 batches at 99.6 % said 100 %)
+        percent = whole_percent(self.steps, self.total)  # of the arm-steps, running batches' too
         left = self.total - self.steps
         eta = f", ETA {left / self.per_s:.0f} s" if self.per_s and left > 0 else ""
         self._print(f"sweep: {self.batches_done}/{self.batches} batches, {self.scenarios_done}/{self.scenarios} "
@@ -159,8 +163,7 @@ class RichProgress:
                                            scenarios=self._done(), rate="", percent=self._percent())
 
     def _percent(self) -> int:
-        """Of the arm-steps, rounded down: 100 % is the end (as PlainProgress)."""
-        return min(100 * self.done // self.total, 100)
+        return whole_percent(self.done, self.total)
 
     def _done(self) -> str:
         return f"{self.scenarios_done}/{self.scenarios}"
